@@ -33,6 +33,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -236,6 +237,92 @@ def _rpy_rows(
     )
 
 
+@numba.njit(cache=True)
+def _lengths_kernel(
+    x: FloatArray, a: FloatArray, b: FloatArray, l: FloatArray, J: FloatArray, jac: bool
+) -> None:
+    """Compiled (2.7) and (2.13) for one pose: lengths into ``l`` (m,), and ``J`` (m, 6)
+    when ``jac``; ``a``, ``b`` (m, 3).  The 1 kHz path's version of
+    :meth:`SimplifiedKinematics.lengths_jacobian` (one call instead of ~10 numpy calls)."""
+    cf, sf = math.cos(x[3]), math.sin(x[3])
+    ct, st = math.cos(x[4]), math.sin(x[4])
+    cp, sp = math.cos(x[5]), math.sin(x[5])
+    r00, r01, r02 = cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf
+    r10, r11, r12 = sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf
+    r20, r21, r22 = -st, ct * sf, ct * cf
+    for i in range(a.shape[0]):
+        b0, b1, b2 = b[i, 0], b[i, 1], b[i, 2]
+        q0 = r00 * b0 + r01 * b1 + r02 * b2
+        q1 = r10 * b0 + r11 * b1 + r12 * b2
+        q2 = r20 * b0 + r21 * b1 + r22 * b2
+        v0, v1, v2 = a[i, 0] - x[0] - q0, a[i, 1] - x[1] - q1, a[i, 2] - x[2] - q2
+        li = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        l[i] = li
+        if jac:
+            n0, n1, n2 = v0 / li, v1 / li, v2 / li
+            J[i, 0], J[i, 1], J[i, 2] = -n0, -n1, -n2
+            J[i, 3] = q2 * n1 - q1 * n2
+            J[i, 4] = q0 * n2 - q2 * n0
+            J[i, 5] = q1 * n0 - q0 * n1
+
+
+@numba.njit(cache=True)
+def _chord_kernel(
+    x: FloatArray,
+    lmeas: FloatArray,
+    Jp: FloatArray,
+    a: FloatArray,
+    b: FloatArray,
+    max_iter: int,
+    step_tol: float,
+    contraction: float,
+    pose_tol: float,
+    phi: FloatArray,
+    rho: float,
+) -> tuple[int, int, float]:
+    """Compiled Newton--chord loop of :meth:`ForwardKinematics._chord` (simplified model).
+
+    Updates ``x`` (6,) in place and writes the residual ``l(x) - l_meas`` of the last
+    evaluation into ``phi``.  Returns ``(iterations, code, rho)`` with code 0 = fall back
+    to full steps, 1 = step below ``step_tol``, 2 = contraction stop, 3 = non-finite;
+    ``rho`` is the last measured contraction (the given one if none was measured).
+    """
+    m = lmeas.shape[0]
+    l = np.empty(m)
+    J = np.empty((1, 6))
+    c = Jp @ lmeas
+    step_prev = math.inf
+    it = 0
+    while True:
+        _lengths_kernel(x, a, b, l, J, False)
+        for i in range(m):
+            phi[i] = l[i] - lmeas[i]
+        if it >= max_iter:
+            return it, 0, rho
+        step2 = 0.0
+        h = Jp @ l - c
+        for k in range(6):
+            step2 += h[k] * h[k]
+        step = math.sqrt(step2)
+        if not step < math.inf:
+            return it, 3, rho
+        it += 1
+        for k in range(6):
+            x[k] -= h[k]
+        if step < step_tol:
+            return it, 1, rho
+        if step_prev < math.inf:
+            rho = step / step_prev
+            if rho > contraction:
+                return it, 0, rho
+            if rho / (1.0 - rho) * step < pose_tol:
+                return it, 2, rho
+        step_prev = step
+
+
+_CHORD_REASONS = ("", "step", "contraction", "non_finite")
+
+
 class SimplifiedKinematics:
     """Single-pose simplified kinematics (2.6), (2.7), (2.13) for the 1 kHz path.
 
@@ -254,6 +341,7 @@ class SimplifiedKinematics:
         self._aT = np.ascontiguousarray(robot.a)  # (m, 3)
         self._bhT = np.ascontiguousarray(self._bh.T)  # (m, 4)
         self._TT = np.empty((4, 3))
+        self._bT = np.ascontiguousarray(robot.b)  # (m, 3)
 
     def lengths(self, x: FloatArray) -> FloatArray:
         """Cable lengths (m,) in m at pose ``x`` (6,), (2.7)."""
@@ -267,17 +355,11 @@ class SimplifiedKinematics:
         return np.sqrt(v.sum(axis=1))
 
     def lengths_jacobian(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Cable lengths (m,) and the Jacobian ``J`` (m, 6) of (2.13) at pose ``x``."""
-        Rb = np.array(_rpy_rows(*_trig(x))) @ self._b
-        v = self._a - x[:3, None] - Rb
-        l = np.sqrt((v * v).sum(axis=0))
-        n = v / l
+        """Cable lengths (m,) and the Jacobian ``J`` (m, 6) of (2.13) at pose ``x``
+        (compiled: :func:`_lengths_kernel`)."""
+        l = np.empty(self.m)
         J = np.empty((self.m, 6))
-        J[:, 0:3] = -n.T
-        # -(Rb x n), written out: np.cross costs more than the rest of the function
-        J[:, 3] = Rb[2] * n[1] - Rb[1] * n[2]
-        J[:, 4] = Rb[0] * n[2] - Rb[2] * n[0]
-        J[:, 5] = Rb[1] * n[0] - Rb[0] * n[1]
+        _lengths_kernel(np.asarray(x, dtype=float), self._aT, self._bT, l, J, True)
         return l, J
 
     def lengths_pose_jacobian(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -530,7 +612,17 @@ class ForwardKinematics:
         """
         Jp = self._Jpinv
         assert Jp is not None
-        lengths = self._fast.lengths if self._fast is not None else self._lengths_general
+        if self._fast is not None:
+            xs = np.array(x, dtype=float)
+            phi = np.empty(self._m)
+            fast = self._fast
+            it, code, rho = _chord_kernel(
+                xs, lmeas, Jp, fast._aT, fast._bT, self.max_iter, self.step_tol,
+                self.chord_contraction, self.pose_tol, phi, self._rho,
+            )  # fmt: skip
+            self._rho = rho
+            return xs, phi, it, _CHORD_REASONS[code]
+        lengths = self._lengths_general
         c = Jp @ lmeas  # h = J^+ (l(x) - l_meas) = J^+ l(x) - c
         step_prev = math.inf
         it = 0

@@ -72,6 +72,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -183,11 +184,10 @@ class LevantDifferentiator:
         j = np.arange(k + 1)
         # row j: tau kappa_{k-j} L^{(j+1)/(k+1)}, exponent of |sigma|: (k-j)/(k+1)
         self._gain = self.dt * kappa[k - j][:, None] * L_arr[None, :] ** ((j + 1) / (k + 1))[:, None]
-        self._work = np.empty((k + 1, c))
         self._shape = (c,)
         smax = k if scheme == "homogeneous" else 1
         # Taylor coefficients tau^s / s!, s = 1..smax (s = 1 alone: explicit Euler)
-        self._taylor = tuple((s, self.dt**s / math.factorial(s)) for s in range(1, smax + 1))
+        self._taylor_c = np.array([self.dt**s / math.factorial(s) for s in range(1, smax + 1)])
         self._z: FloatArray | None = None
 
     @property
@@ -238,23 +238,34 @@ class LevantDifferentiator:
             self.reset(x)
             z = self._z
             assert z is not None
-        sigma = z[0] - x
-        # rows j = k..0: |sigma|^{(k-j)/(k+1)} sign(sigma) = r^{k-j} sign(sigma)
-        k = self.order
-        p = self._work
-        np.sign(sigma, out=p[k])
-        if k > 0:
-            r = np.cbrt(np.abs(sigma)) if k == 2 else np.abs(sigma) ** (1.0 / (k + 1))
-            for j in range(k - 1, -1, -1):
-                np.multiply(p[j + 1], r, out=p[j])
-        p *= self._gain
-        # element-wise (not a matmul) so that every channel is computed bit-identically
-        # whatever the number of channels
-        z_new: FloatArray = z - p
-        for s, c in self._taylor:
-            z_new[:-s] += c * z[s:]
+        z_new = _levant_step(z, x, self._gain, self._taylor_c)
         self._z = z_new
         return DerivativeEstimate(value=z, predicted=z_new)
+
+
+@numba.njit(cache=True)
+def _levant_step(z: FloatArray, x: FloatArray, gain: FloatArray, taylor: FloatArray) -> FloatArray:
+    """One step of the discretised differentiator (see the module docstring), compiled.
+
+    ``z`` (k+1, c) state, ``x`` (c,) sample, ``gain[j] = tau kappa_{k-j} L^{(j+1)/(k+1)}``,
+    ``taylor[s-1] = tau^s / s!``.  Per channel: ``z_j <- z_j - gain_j |sigma|^{(k-j)/(k+1)}
+    sign(sigma) + sum_s taylor_s z_{j+s}`` with ``sigma = z_0 - x``; channels are
+    independent (each computed the same way whatever their number).
+    """
+    k = z.shape[0] - 1
+    zn = np.empty_like(z)
+    for ch in range(z.shape[1]):
+        sg = z[0, ch] - x[ch]
+        p = 1.0 if sg > 0.0 else (-1.0 if sg < 0.0 else 0.0)
+        r = abs(sg) ** (1.0 / (k + 1))
+        for j in range(k, -1, -1):  # row j: |sigma|^{(k-j)/(k+1)} sign(sigma)
+            zn[j, ch] = z[j, ch] - gain[j, ch] * p
+            p *= r
+        for si in range(taylor.shape[0]):
+            sft = si + 1
+            for j in range(k + 1 - sft):
+                zn[j, ch] += taylor[si] * z[j + sft, ch]
+    return zn
 
 
 def differentiate(signal: npt.ArrayLike, dt: float, **params: Any) -> FloatArray:

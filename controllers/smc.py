@@ -47,6 +47,7 @@ import threading
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -232,6 +233,10 @@ class SMCOutput:
         Adaptation band ``4 Lambda1 T_e`` at this cycle (0 for the classical one).
     feedforward : (6,)
         The feed-forward part ``u_FF = h^{-1}(z2d_dot - f)``, thesis (3.35) (N, N m).
+    acceleration : (6,)
+        The regular-form acceleration the wrench asks for, ``z2d_dot + Lambda e_dot + v``
+        (m/s^2, Euler-angle accelerations rad/s^2): what the drums must follow in torque
+        mode (their inertia is not in the platform model).
     """
 
     wrench: Wrench
@@ -240,6 +245,7 @@ class SMCOutput:
     lambda2: FloatArray
     mu: FloatArray
     feedforward: Wrench
+    acceleration: FloatArray = field(default_factory=lambda: np.full(6, np.nan))
 
 
 # --- shared pieces ---------------------------------------------------------------------------
@@ -329,6 +335,43 @@ class _TaskSpaceSMC:
 
 
 # --- adaptive super-twisting ----------------------------------------------------------------
+@numba.njit(cache=True)
+def _super_twisting_step(
+    e: FloatArray,
+    e_dot: FloatArray,
+    lam: FloatArray,
+    lam1: FloatArray,
+    w: FloatArray,
+    lam1_min: FloatArray,
+    epsilon: float,
+    omega: FloatArray,
+    eta: FloatArray,
+    Te: float,
+    h: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """One cycle of the law in :class:`AdaptiveSuperTwisting` (compiled): returns
+    ``sigma``, the acceleration correction ``Lambda e_dot + v``, ``Lambda2``, ``mu`` and the
+    next ``w`` and ``Lambda1`` (explicit Euler with step ``h``)."""
+    n = e.shape[0]
+    sigma, corr, lam2, mu = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    w_new, lam1_new = np.empty(n), np.empty(n)
+    for i in range(n):
+        si = e_dot[i] + lam[i] * e[i]
+        sg = 1.0 if si > 0.0 else (-1.0 if si < 0.0 else 0.0)
+        sigma[i] = si
+        lam2[i] = 2.0 * epsilon * lam1[i]
+        mu[i] = 4.0 * lam1[i] * Te
+        corr[i] = lam[i] * e_dot[i] + lam1[i] * math.sqrt(abs(si)) * sg + w[i]
+        w_new[i] = w[i] + h * lam2[i] * sg
+        if lam1[i] > lam1_min[i]:
+            d = abs(si) - mu[i]
+            rate = omega[i] * (1.0 if d > 0.0 else (-1.0 if d < 0.0 else 0.0))
+        else:
+            rate = eta[i]
+        lam1_new[i] = max(lam1_min[i], lam1[i] + h * rate)
+    return sigma, corr, lam2, mu, w_new, lam1_new
+
+
 class AdaptiveSuperTwisting(_TaskSpaceSMC):
     """Adaptive super-twisting sliding-mode controller with feed-forward, thesis (3.30)--(3.35).
 
@@ -466,17 +509,14 @@ class AdaptiveSuperTwisting(_TaskSpaceSMC):
                 self._lambda1 = np.maximum(self._lambda1, self._gains.lambda1_min)
         gn = self._gains
         lam1 = self._lambda1
-        sigma = e_dot + gn.lam * e
-        s = np.sign(sigma)
-        lam2 = 2.0 * gn.epsilon * lam1
-        mu = 4.0 * lam1 * gn.sample_time
-        v = lam1 * np.sqrt(np.abs(sigma)) * s + self._w
-        u, u_ff = self._wrenches(x, a_d, gn.lam * e_dot + v)
-        # explicit Euler updates for the next cycle
-        self._w = self._w + h * lam2 * s
-        rate = np.where(lam1 > gn.lambda1_min, gn.omega * np.sign(np.abs(sigma) - mu), gn.eta)
-        self._lambda1 = np.maximum(gn.lambda1_min, lam1 + h * rate)
-        return SMCOutput(wrench=u, sigma=sigma, lambda1=lam1.copy(), lambda2=lam2, mu=mu, feedforward=u_ff)
+        sigma, corr, lam2, mu, self._w, self._lambda1 = _super_twisting_step(
+            e, e_dot, gn.lam, lam1, self._w, gn.lambda1_min, gn.epsilon, gn.omega, gn.eta, gn.sample_time, h
+        )
+        u, u_ff = self._wrenches(x, a_d, corr)
+        return SMCOutput(
+            wrench=u, sigma=sigma, lambda1=lam1, lambda2=lam2, mu=mu, feedforward=u_ff,
+            acceleration=a_d + corr,
+        )  # fmt: skip
 
 
 # --- classical SMC ---------------------------------------------------------------------------
@@ -562,7 +602,8 @@ class ClassicalSMC(_TaskSpaceSMC):
         sigma = e_dot + gn.lam * e
         safe_phi = np.where(gn.phi > 0, gn.phi, 1.0)
         s = np.where(gn.phi > 0, np.clip(sigma / safe_phi, -1.0, 1.0), np.sign(sigma))
-        u, u_ff = self._wrenches(x, a_d, gn.lam * e_dot + gn.k * s)
+        corr = gn.lam * e_dot + gn.k * s
+        u, u_ff = self._wrenches(x, a_d, corr)
         return SMCOutput(
             wrench=u,
             sigma=sigma,
@@ -570,4 +611,5 @@ class ClassicalSMC(_TaskSpaceSMC):
             lambda2=np.zeros(6),
             mu=np.zeros(6),
             feedforward=u_ff,
+            acceleration=a_d + corr,
         )
