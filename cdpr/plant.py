@@ -49,13 +49,16 @@ arrays would otherwise cost more than the arithmetic.
                          ``drum_radius_scale`` [m factors] or ``drum_radius_std`` [relative]
 ``drivetrain``           ``stiffness`` k_M [N m/rad] of (4.30), ``torque_limit`` [N m]
 ``actuation``            ``lag`` [s] and ``dead_time`` [s] of the command response (4.31),
-                         applied to commands by the drive (:class:`CommandChannel`)
+                         applied to commands by the drive (:class:`CommandChannel`);
+                         ``torque_lag``, ``torque_dead_time`` [s] for the torque mode
 ``encoder``              ``counts_per_rev`` quantisation, ``noise_std`` [rad] or
                          ``noise_cov`` [(m, m) rad^2]
 ``force_sensor``         ``noise_std`` [N] or ``noise_cov``, ``bias`` [N]
 ``imu``                  ``bias`` [6: m/s^2, rad/s], ``noise_std`` [6] or ``noise_cov`` [(6, 6)]
 ``external_wrench``      ``events``: list of ``{start, end, wrench: [Fx, Fy, Fz, Mx, My, Mz]}``
-                         in N, N m (world frame, about the platform origin)
+                         in N, N m (world frame, about the platform origin), optional
+                         ``rise`` [s]: the wrench builds up (and dies away) along a
+                         smooth cosine ramp of that length (default 0: a step)
 
 Noise with a covariance is drawn as in thesis §2.3.2: ``xi = T sqrt(Lambda) r`` with
 ``R = T Lambda T^T`` and ``r ~ N(0, I)``.  The plant is deterministic for a given seed.
@@ -99,7 +102,7 @@ EFFECTS: dict[str, set[str]] = {
     "platform_error": {"com_offset", "payload_mass", "payload_position", "inertia_scale"},
     "geometry_error": {"anchor_offset", "anchor_std", "drum_radius_scale", "drum_radius_std"},
     "drivetrain": {"stiffness", "torque_limit"},
-    "actuation": {"lag", "dead_time"},
+    "actuation": {"lag", "dead_time", "torque_lag", "torque_dead_time"},
     "encoder": {"counts_per_rev", "noise_std", "noise_cov"},
     "force_sensor": {"noise_std", "noise_cov", "bias"},
     "imu": {"bias", "noise_std", "noise_cov"},
@@ -217,6 +220,7 @@ class PlantParams:
     ext_start: FloatArray
     ext_end: FloatArray
     ext_wrench: FloatArray  # (k, 6)
+    ext_rise: FloatArray  # (k,) s, length of the cosine ramps at both ends (0: a step)
     sensors: PlantSensors
     effects: tuple[str, ...]
 
@@ -318,20 +322,26 @@ class PlantParams:
             raise ValueError("effects.cable_elasticity.damping_ratio: must be >= 0")
 
         ev = (get("external_wrench") or {}).get("events", []) or []
-        starts, ends, wr = [], [], []
+        starts, ends, wr, rises = [], [], [], []
         for k, e in enumerate(ev):
             try:
                 s0, s1 = float(e["start"]), float(e["end"])
                 w6 = _vec(e["wrench"], (6,), f"external_wrench.events.{k}.wrench")
-            except (KeyError, TypeError):
+                rise = float(e.get("rise", 0.0))
+            except (KeyError, TypeError, ValueError):
                 raise ValueError(
-                    f"effects.external_wrench.events.{k}: needs start, end and wrench [6]"
+                    f"effects.external_wrench.events.{k}: needs start, end and wrench [6] (and rise >= 0 s)"
                 ) from None
             if not s1 > s0:
                 raise ValueError(f"effects.external_wrench.events.{k}: end must be > start")
+            if not (math.isfinite(rise) and 0.0 <= rise <= 0.5 * (s1 - s0)):
+                raise ValueError(
+                    f"effects.external_wrench.events.{k}.rise: must be in [0, (end - start)/2] s, got {rise}"
+                )
             starts.append(s0)
             ends.append(s1)
             wr.append(w6)
+            rises.append(rise)
 
         enc = get("encoder") or {}
         cpr = int(enc.get("counts_per_rev", 0))
@@ -375,6 +385,7 @@ class PlantParams:
             ext_start=np.asarray(starts, dtype=float),
             ext_end=np.asarray(ends, dtype=float),
             ext_wrench=np.asarray(wr, dtype=float).reshape(-1, 6),
+            ext_rise=np.asarray(rises, dtype=float),
             sensors=sensors,
             effects=tuple(sorted(eff)),
         )
@@ -590,8 +601,15 @@ def _rhs(
     wext = np.zeros(6)
     for k in range(ext.shape[0]):
         if ext[k, 0] <= t < ext[k, 1]:
+            # cosine ramps of length ext[k, 8] at both ends (a step when 0)
+            scale = 1.0
+            rise = ext[k, 8]
+            if rise > 0.0:
+                edge = min(t - ext[k, 0], ext[k, 1] - t)
+                if edge < rise:
+                    scale = 0.5 - 0.5 * math.cos(math.pi * edge / rise)
             for j in range(6):
-                wext[j] += ext[k, 2 + j]
+                wext[j] += scale * ext[k, 2 + j]
     for j in range(6):
         bias[j, 0] += wext[j]
     ldot = np.empty(m)
@@ -1207,7 +1225,7 @@ class Plant:
         fr = p.friction
         st, sc, ss = fr.arrays()
         self._sched = np.column_stack([st, sc, ss])
-        self._ext = np.column_stack([p.ext_start, p.ext_end, p.ext_wrench]).reshape(-1, 8)
+        self._ext = np.column_stack([p.ext_start, p.ext_end, p.ext_wrench, p.ext_rise]).reshape(-1, 9)
         cab = np.zeros((m, _NCAB))
         cab[:, _CA : _CA + 3] = p.a
         cab[:, _CB : _CB + 3] = p.b

@@ -37,7 +37,8 @@ the lengths it had when the hold began, with ``plant.hold_torques`` as feed-forw
 This stands in for the holding brakes of the real motors (the plant has no brake
 model): nothing falls, the platform stays where it is.
 
-**Actuation** (effect ``actuation: {dead_time, lag}``, thesis (4.31)).  The set-points
+**Actuation** (effect ``actuation: {dead_time, lag, torque_dead_time, torque_lag}``,
+thesis (4.31)).  The set-points
 and feed-forward torques pass through a :class:`cdpr.plant.CommandChannel` per axis
 (dead time and first-order lag, stepped at ``T_c``), so a command reaches the cascade
 delayed and lagged.  The channel advances once per control period with the latest
@@ -50,7 +51,10 @@ lengths respond ``round(dead_time / T_c)`` periods after the write.  Modes switc
 without delay: when a command changes an axis's mode, that axis's channel restarts
 from the present state expressed in the new mode (measured length, measured cable speed
 or applied torque), and the velocity integrator is set so that the torque is
-continuous; the new set-point then arrives with the usual delay.
+continuous; the new set-point then arrives with the usual delay.  (4.31) was identified
+from length set-point to length in *position* mode, so it includes the drive's position
+loop; the torque path (CST) passes only the field bus and the current loop, and has
+its own ``torque_dead_time`` and ``torque_lag`` (default: the same as the position path).
 
 **Faults** (:class:`Fault`, :meth:`SimulatedDrive.inject`).  A fault is active for the
 samples with ``start <= t < start + duration``; plant-side faults act from the start of
@@ -356,9 +360,21 @@ class SimulatedDrive(Drive):
         act = robot.effects.get("actuation") or {}
         self._dead_time = float(act.get("dead_time", 0.0))
         self._lag = float(act.get("lag", 0.0))
-        steps = int(round(self._dead_time / self._Tc))
+        # the torque path (CST) has its own timing; (4.31) was identified in position mode
+        self._dead_time_trq = float(act.get("torque_dead_time", self._dead_time))
+        self._lag_trq = float(act.get("torque_lag", self._lag))
+        for key, val in (
+            ("dead_time", self._dead_time),
+            ("lag", self._lag),
+            ("torque_dead_time", self._dead_time_trq),
+            ("torque_lag", self._lag_trq),
+        ):
+            if not (math.isfinite(val) and val >= 0.0):
+                raise ValueError(f"effects.actuation.{key}: must be finite and >= 0 s, got {val}")
         # one period of the identified dead time is the write -> sample exchange itself
-        self._chan_dead = max(0, steps - 1) * self._Tc
+        self._chan_dead = max(0, int(round(self._dead_time / self._Tc)) - 1) * self._Tc
+        self._chan_dead_trq = max(0, int(round(self._dead_time_trq / self._Tc)) - 1) * self._Tc
+        self._passthrough = max(self._chan_dead, self._lag, self._chan_dead_trq, self._lag_trq) == 0.0
 
         self._state = Lifecycle.CONFIGURED
         self._k = 0  # advancing reads since start
@@ -655,7 +671,9 @@ class SimulatedDrive(Drive):
         self._state = Lifecycle.FAULT
         self._event(f"drive fault: {reason}")
 
-    def _new_channel(self, sp: float, ff: float) -> CommandChannel:
+    def _new_channel(self, sp: float, ff: float, mode: int) -> CommandChannel:
+        if mode == int(AxisMode.TORQUE):
+            return CommandChannel(2, self._Tc, self._chan_dead_trq, self._lag_trq, initial=[sp, ff])
         return CommandChannel(2, self._Tc, self._chan_dead, self._lag, initial=[sp, ff])
 
     def _hold_here(self) -> None:
@@ -671,7 +689,8 @@ class SimulatedDrive(Drive):
         self._cmd_sp, self._cmd_ff = lengths.copy(), ff.copy()
         self._sp, self._ff = lengths.copy(), ff.copy()
         self._theta_sp_prev = theta
-        self._chan = [self._new_channel(float(lengths[i]), float(ff[i])) for i in range(m)]
+        pos = int(AxisMode.POSITION)
+        self._chan = [self._new_channel(float(lengths[i]), float(ff[i]), pos) for i in range(m)]
 
     def _switch_mode(self, i: int, mode: int, ff_new: float) -> None:
         """Axis ``i`` changes mode now; its channel restarts from the present state."""
@@ -692,12 +711,12 @@ class SimulatedDrive(Drive):
             ff0 = float(self._ff[i])
         self._modes[i] = mode
         self._sp[i], self._ff[i] = sp0, ff0
-        self._chan[i] = self._new_channel(sp0, ff0)
+        self._chan[i] = self._new_channel(sp0, ff0, mode)
 
     def _advance(self) -> None:
         """One control period: the channel, then the cascade at every internal step."""
         m = self.m
-        if self._chan_dead == 0.0 and self._lag == 0.0:  # no actuation effect: pass through
+        if self._passthrough:  # no actuation effect: pass through
             self._sp, self._ff = self._cmd_sp.copy(), self._cmd_ff.copy()
         else:
             for i in range(m):

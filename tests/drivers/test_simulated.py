@@ -389,3 +389,21 @@ def test_deterministic_and_seed_only_matters_for_noise():
     assert diff.max() > 0
     assert diff.max() < 1e-4  # noise-sized: rho * 1e-5 rad ~ 0.2 um per sample, plus the loop's reaction
     np.testing.assert_allclose(na, a, atol=1e-4)
+
+
+def test_torque_mode_has_its_own_dead_time():
+    """(4.31) is the position path; a torque step arrives after ``torque_dead_time``."""
+    eff = {"actuation": {"dead_time": 0.006, "lag": 0.0, "torque_dead_time": 0.002, "torque_lag": 0.0}}
+    d, _ = running(MICAROSI.replace(effects=eff))
+    hold = d.plant.hold_torques.copy()
+    run(d, 20, Command.uniform(AxisMode.TORQUE, hold))  # settle in torque mode
+    applied = []
+    step = hold + 0.05
+    for _ in range(6):
+        assert d.write(Command.uniform(AxisMode.TORQUE, step)) is WriteStatus.OK
+        applied.append(d.read().torques.copy())
+    moved = [float(np.abs(a - hold).max()) for a in applied]
+    # period 1 of the 2 ms is the write -> sample exchange: the step acts in the 2nd period
+    assert moved[0] < 1e-12 and moved[1] > 0.04, moved
+    with pytest.raises(ValueError, match="torque_dead_time"):
+        SimulatedDrive(MICAROSI.replace(effects={"actuation": {"torque_dead_time": -1.0}}))
