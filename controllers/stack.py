@@ -26,7 +26,9 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
+from cdpr.arguments import check_vector
 from cdpr.config import RobotConfig
+from cdpr.dynamics import feedforward_wrench
 from cdpr.kinematics import ForwardKinematics, SimplifiedKinematics
 from cdpr.rotations import euler_rates_to_world_rates
 from cdpr.signals import AxisMode, Command, Measurement
@@ -79,6 +81,23 @@ class StackGains:
         torque as an undamped oscillator ``sqrt(k rho^2 / i)``, ~60 Hz on the MiCaRoSi)
         by opposing the difference between the speed the drum pays out and the speed the
         platform needs.  0 (off) is the thesis's stack.
+    drum_inertia : torque mode: add the torque that accelerates the drums with the
+        commanded motion, ``tau = rho f - (i / rho) J a`` (winch (3.8)/(4.30) solved for
+        the torque, ``a`` the controller's acceleration, ``i`` rotor + drum at the motor).
+        The platform model of the controller has no drums; on the MiCaRoSi each drum
+        weighs ``i / rho^2 = 0.39 kg`` at its cable (15 % of the platform per cable), and
+        without this term ``J^T diag(i / rho^2) J`` couples translation into rotation.
+        The ``J_dot xdot`` part of the cable acceleration is left out (``|xdot|^2 / l``,
+        5e-3 m/s^2 on the circle (4.33)).  ``False`` is the thesis's stack.
+    stretch_compensation : correct the encoder lengths for the elastic stretch before the
+        forward kinematics: ``l = l_enc + (f - f_home) l_enc / (E S)``, with ``f`` the
+        commanded tensions low-passed by ``stretch_filter`` and ``f_home`` the tensions at
+        homing (:meth:`Stack.reset`).  Encoders measure the unstretched cable; without the
+        correction the pose is off by the differences of the stretch (0.1-0.2 deg on the
+        MiCaRoSi along the circle (4.33)).  The filter keeps only the quasi-static stretch:
+        with the raw commanded tensions the correction closes a fast positive loop (more
+        pull, more stretch, a pose further away) and the stack diverged (measured).
+    stretch_filter : time constant of that low-pass, s.
     """
 
     astsmc: ASTSMCGains = field(default_factory=ASTSMCGains)
@@ -87,6 +106,9 @@ class StackGains:
     output: OutputMode = OutputMode.TORQUE
     fk_residual_tol: float = 1e-3
     axial_damping: float = 0.0
+    drum_inertia: bool = False
+    stretch_compensation: bool = False
+    stretch_filter: float = 0.1
 
     def __post_init__(self) -> None:
         L = np.asarray(self.differentiator_L, dtype=float)
@@ -102,6 +124,8 @@ class StackGains:
             raise ValueError(f"axial_damping: must be >= 0, got {self.axial_damping}")
         if not (math.isfinite(self.fk_residual_tol) and self.fk_residual_tol > 0):
             raise ValueError(f"fk_residual_tol: must be > 0, got {self.fk_residual_tol}")
+        if not (math.isfinite(self.stretch_filter) and self.stretch_filter > 0):
+            raise ValueError(f"stretch_filter: must be > 0 s, got {self.stretch_filter}")
 
 
 @dataclass(frozen=True)
@@ -182,6 +206,17 @@ class Stack:
         )
         # open-loop stretch of the cables for the virtual lengths: L / (E S) per cable
         self._compliance = 1.0 / robot.cable.axial_stiffness
+        # rotor + drum inertia at the motor over rho: torque per cable acceleration (kg m)
+        self._drum = (
+            np.array(
+                [
+                    mo.rotor_inertia + d.inertia / mo.gear_ratio**2
+                    for d, mo in zip(robot.drum_list, robot.motor_list, strict=True)
+                ]
+            )
+            / self.rho
+        )
+        self.home_tensions = np.full(robot.m, robot.tension.min)
         self._external = controller
         self._build()
 
@@ -193,6 +228,7 @@ class Stack:
             self._external.reset()
         self.td = RealTimeDistributor(self.robot.tension.min, self.robot.tension.max, g.tension_reference)
         self._last_f: FloatArray | None = None
+        self._f_lp = self.home_tensions.copy()
         self._started = False
 
     def _differentiator(self, g: StackGains) -> LevantDifferentiator:
@@ -231,17 +267,44 @@ class Stack:
                 self.robot.tension.min, self.robot.tension.max, new.tension_reference
             )
 
-    def reset(self, pose: npt.ArrayLike | None = None) -> None:
-        """Forget the estimates and the controller state; warm-start FK at ``pose`` if given."""
+    def reset(self, pose: npt.ArrayLike | None = None, home_tensions: npt.ArrayLike | None = None) -> None:
+        """Forget the estimates and the controller state; warm-start FK at ``pose`` if given.
+
+        ``home_tensions`` (m,) N are the tensions under which the encoders were homed (the
+        reference of the stretch compensation).  Default: the tensions this stack
+        distributes to hold ``pose`` at rest (:meth:`hold_tensions`), i.e. the robot was
+        homed standing at ``pose`` under this stack.
+        """
         self.fk.reset()
         if pose is not None:
             self.fk.last = np.asarray(pose, dtype=float).copy()
+        if home_tensions is not None:
+            self.home_tensions = check_vector("home_tensions", home_tensions, self.robot.m)
+        elif pose is not None:
+            self.home_tensions = self.hold_tensions(pose)
         self._build()
+
+    def hold_tensions(self, pose: npt.ArrayLike) -> FloatArray:
+        """Tensions (m,) N this stack commands to hold ``pose`` at rest: the distribution of
+        the nominal gravity wrench (feed-forward (3.35) with zero motion)."""
+        x = check_vector("pose", pose, 6)
+        _, J = self.kin.lengths_jacobian(x)
+        w = feedforward_wrench(
+            np.concatenate([x, np.zeros(6)]), np.zeros(6), self.ctrl.params.platform, self.ctrl.params.g
+        )
+        f, ok = self.td(-J.T, w)
+        if not ok:
+            raise ValueError(f"pose {np.round(x, 4).tolist()}: no feasible tensions hold it at rest")
+        return f
 
     def update(self, measurement: Measurement, reference: TrajectoryPoint) -> StackOutput:
         """One control cycle: measurement and desired motion in, drive command out."""
         self._apply_pending()
-        res = self.fk.solve(measurement.lengths)
+        g = self._gains
+        lengths = measurement.lengths
+        if g.stretch_compensation:
+            lengths = lengths + (self._f_lp - self.home_tensions) * lengths * self._compliance
+        res = self.fk.solve(lengths)
         if not res.converged:
             return self._hold("fk_not_converged", res.pose)
         pose = res.pose
@@ -256,23 +319,29 @@ class Stack:
             e = reference.pose - z1
             e[3:] = (e[3:] + math.pi) % (2 * math.pi) - math.pi
             out = self.ctrl.update_errors(xbar, e, reference.velocity - z2, reference.acceleration, self.dt)
-            wrench, sigma, lam1 = out.wrench, out.sigma, out.lambda1
+            wrench, sigma, lam1, acc = out.wrench, out.sigma, out.lambda1, out.acceleration
         else:
             o = self._external.update(
                 xbar, reference.pose, reference.velocity, reference.acceleration, self.dt
             )
             wrench, sigma, lam1 = o.wrench, getattr(o, "s", np.full(6, math.nan)), np.full(6, math.nan)
+            acc = np.asarray(getattr(o, "acceleration", reference.acceleration), dtype=float)
         _, J = self.kin.lengths_jacobian(pose)
         f, ok = self.td(-J.T, wrench)
         if not ok:
             hold = self._hold("tension_infeasible", pose)
             return StackOutput(hold.command, hold.status, pose, z1, z2, wrench, hold.tensions, sigma, lam1)
         self._last_f = f
+        if g.stretch_compensation:
+            self._f_lp += (self.dt / (g.stretch_filter + self.dt)) * (f - self._f_lp)
         tau = self.rho * f
-        c = self._gains.axial_damping
+        c = g.axial_damping
         if c > 0.0:
             tau = tau + self.rho * c * (measurement.velocities - J @ xbar[6:])
-        if self._gains.output is OutputMode.TORQUE:
+        if g.drum_inertia:
+            a_w = np.concatenate([acc[:3], euler_rates_to_world_rates(z1[3:]) @ acc[3:]])
+            tau = tau - self._drum * (J @ a_w)
+        if g.output is OutputMode.TORQUE:
             cmd = Command.uniform(AxisMode.TORQUE, tau)
         else:
             # (3.1): the desired lengths of the reference, shortened by the stretch the

@@ -122,3 +122,54 @@ def test_axial_damping_stabilises_torque_control_on_elastic_cables():
     err_on, fmin_on = max_error(150.0)
     assert err_on < 1e-3 and fmin_on > ROBOT.tension.min
     assert err_off > 10 * err_on and fmin_off == 0.0  # cables went slack
+
+
+def test_drum_inertia_adds_the_torque_that_accelerates_the_drums():
+    """First cycle at the reference pose, at rest: sigma = 0, so the controller's acceleration
+    is the reference's; the torques differ by -(i / rho) J a (winch (4.30) solved for tau)."""
+    p = circle(0.0, np.r_[0.0, -0.15, 0.85])
+    acc = np.array([0.4, -0.3, 0.2, 0.5, -0.2, 0.1])
+    ref = TrajectoryPoint(p.pose, np.zeros(6), acc)
+    lengths = Stack(ROBOT).kin.lengths(p.pose)
+    z = np.zeros(ROBOT.m)
+    meas = Measurement(t=0.0, lengths=lengths, velocities=z, torques=z, motor_angles=z)
+    taus = {}
+    for on in (False, True):
+        stack = Stack(ROBOT, StackGains(drum_inertia=on))
+        stack.reset(p.pose)
+        out = stack.update(meas, ref)
+        assert out.status == "ok"
+        taus[on] = out.command.setpoints
+    _, J = Stack(ROBOT).kin.lengths_jacobian(p.pose)
+    i = ROBOT.motors.rotor_inertia + ROBOT.drums.inertia  # gear ratio 1
+    rho = ROBOT.drums.radius
+    # zero orientation: Euler accelerations are the angular accelerations
+    np.testing.assert_allclose(taus[True] - taus[False], -(i / rho) * (J @ acc), rtol=1e-9, atol=1e-12)
+
+
+def test_stretch_compensation_recovers_the_true_pose_on_elastic_cables():
+    """Hold a pose on the elastic plant while a 20 N load comes on: the encoders see the
+    unstretched cable, so the forward kinematics is off by the change of stretch unless the
+    stack corrects the lengths with its (filtered) tensions."""
+    pose = np.r_[0.05, -0.1, 0.85, 0.0, 0.0, 0.0]
+    ev = {"events": [{"start": 0.3, "end": 5.0, "wrench": [15.0, 0.0, -20.0, 0.0, 0.0, 0.0]}]}
+    elastic = ROBOT.replace(effects={"cable_elasticity": {}, "external_wrench": ev})
+
+    def fk_error(on: bool) -> float:
+        g = StackGains(astsmc=ASTSMCGains(sample_time=1e-3), axial_damping=150.0, stretch_compensation=on)
+        stack = Stack(ROBOT, g)
+        stack.reset(pose)
+        drive = SimulatedDrive(elastic, pose=pose, tensions=stack.home_tensions)
+        drive.start()
+        drive.activate()
+        err = []
+        for k in range(1500):
+            out = stack.update(drive.read(), TrajectoryPoint.hold(pose))
+            drive.write(out.command)
+            if k > 1000:
+                err.append(np.abs(out.pose - drive.plant.state.pose).max())
+        return float(max(err))
+
+    off, on = fk_error(False), fk_error(True)
+    assert off > 1e-4  # the change of stretch is visible (m / rad)
+    assert on < 0.2 * off, (on, off)
