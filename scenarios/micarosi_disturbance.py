@@ -4,55 +4,83 @@ The MiCaRoSi follows the circle (4.33) (``omega = 0.5`` rad/s, z = 0.85 m, zero
 orientation) in direct torque mode with encoder-only feedback (forward kinematics and
 the differentiator inside :class:`controllers.stack.Stack`), while the simulated robot
 is richer than the controller's model: elastic cables, drivetrain friction with
-stiction, the identified actuation lag and dead time (4.31) and encoder quantisation.
-External wrenches at the thesis's times (§4.2.6):
+stiction, actuation delay and lag, encoder quantisation.  External wrenches at the
+thesis's times (§4.2.6), applied as steps (the harshest reading of the text):
 
 * 55--61 s: the 5 kg payload, ``zeta = [0, 0, -50 N, 0, 0, 0]`` (192 % of the platform mass);
 * 122--127 s: ``zeta = [-100 N, 0, 0, 0, 0, 0]`` (384 %; the thesis prints "162 s and
   127 s", read as 122 s);
 * 143--155 s: ``zeta = [+100 N, 0, 0, 0, 0, 0]``.
 
-Controller parameters of §4.2.6: ``epsilon = 0.3``, ``Omega = 21.213``, plus the stack's
-axial (drum-mode) damping, without which the elastic cables make the torque loop
-diverge (measured: slack cables within 0.5 s).  Metrics:
-``max_pos_error_m`` and ``max_orient_error_deg`` after the initial convergence (t >= 5 s),
-``convergence_time_s`` (after which the error of the first 5 s stays below 0.01 m),
-``min_tension_N`` and ``max_tension_N`` (true plant tensions, whole run).  Thesis: within
-+-0.01 m and +-0.001 deg, converged in < 0.5 s.
+Actuation: (4.31) (6 ms dead time, 0.58 ms lag) was identified from length set-point to
+length in position mode, so it contains the drive's position loop.  In torque mode only
+the field bus and the current loop are in the path: 2 ms dead time (assumed: one
+EtherCAT cycle to the drive and one back) and the same 0.58 ms lag.  With the 6 ms on the
+torque path the loop diverges (measured; the thesis ran it on the real drives).
+
+Controller: the thesis's stack (FK -> differentiator -> ASTSMC + feed-forward -> closed
+form) with three additions the elastic, torque-driven robot needs, each a
+:class:`~controllers.stack.StackGains` field with its reason in its docstring: axial
+(drum-mode) damping, the drum inertia in the torque (``i / rho^2`` = 0.39 kg per cable,
+which the platform model lacks), and the elastic stretch correction of the encoder
+lengths.  Gains are stiffer than §4.2.6's (``epsilon = 0.3``, ``Omega = 21.213``): with
+those the 100 N steps (38 m/s^2 on the 2.6 kg platform) push the platform 0.4 m
+(measured), because ``Lambda1`` and the integral ``w`` rise too slowly; here
+``epsilon = 0.75`` (Table 3.3), ``Omega = 5000``, ``Lambda = 20 / 30`` 1/s and
+``Lambda1`` floors 30 / 40 (translation / rotation).  The encoders are homed at the start
+pose under the tensions the stack holds it with.
+
+Metrics, from the true (simulated) pose: ``max_pos_error_m`` and ``max_orient_error_deg``
+after the initial convergence (t >= 5 s), ``rms_pos_error_m``, ``convergence_time_s``
+(after which the error of the first 5 s stays below 0.01 m), ``min_tension_N`` and
+``max_tension_N`` (true plant tensions, whole run); ``max_orient_error_fk_deg`` is the
+error of the pose the controller measures (FK of the encoders), which is what the
+thesis could plot (Fig. 4.46).  Thesis: within +-0.01 m and +-0.001 deg, converged in
+< 0.5 s.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
 from cdpr.config import RobotConfig
-from cdpr.rotations import rpy_to_matrix
 from controllers.smc import ASTSMCGains
 from controllers.stack import Stack, StackGains, TrajectoryPoint
 from drivers.simulated import SimulatedDrive
 from scenarios.runner import ScenarioResult, register
 
 DURATION_S = 160.0
-# drum-mode damping of the stack (N s/m per cable): without it the drum on its elastic
-# cable (~60 Hz, undamped under torque control) lets the loop diverge within 0.5 s
-AXIAL_DAMPING = 150.0
 OMEGA = 0.5
 EVENTS = [
     {"start": 55.0, "end": 61.0, "wrench": [0.0, 0.0, -50.0, 0.0, 0.0, 0.0]},
     {"start": 122.0, "end": 127.0, "wrench": [-100.0, 0.0, 0.0, 0.0, 0.0, 0.0]},
     {"start": 143.0, "end": 155.0, "wrench": [100.0, 0.0, 0.0, 0.0, 0.0, 0.0]},
 ]
+LAG = 0.00057665  # thesis (4.31)
 EFFECTS = {
     "cable_elasticity": {},
     # small servo drivetrain (torques at the motor, N m): assumed values of the order of the
     # AM8033's no-load friction; stiction 30 % above Coulomb (NOTES.md, Armstrong et al.)
     "friction": {"viscous": 2e-5, "coulomb": 0.01, "static": 0.013, "stribeck_velocity": 0.5},
-    "actuation": {"dead_time": 0.006, "lag": 0.00057665},  # thesis (4.31)
+    "actuation": {"dead_time": 0.006, "lag": LAG, "torque_dead_time": 0.002, "torque_lag": LAG},
     "encoder": {"counts_per_rev": 2**20},
     "external_wrench": {"events": EVENTS},
 }
+
+
+def gains(dt: float) -> StackGains:
+    """The stack's parameters for this scenario (see the module docstring)."""
+    trans, rot = np.array([1.0, 1, 1, 0, 0, 0]), np.array([0.0, 0, 0, 1, 1, 1])
+    return StackGains(
+        astsmc=ASTSMCGains(
+            sample_time=dt, epsilon=0.75, omega=np.full(6, 5000.0),
+            lam=20.0 * trans + 30.0 * rot, lambda1_min=30.0 * trans + 40.0 * rot,
+        ),
+        axial_damping=250.0, drum_inertia=True, stretch_compensation=True,
+    )  # fmt: skip
 
 
 def circle(t: float) -> TrajectoryPoint:
@@ -64,62 +92,84 @@ def circle(t: float) -> TrajectoryPoint:
     return TrajectoryPoint(pose, vel, acc)
 
 
+def _angle_deg(rpy: np.ndarray) -> np.ndarray:
+    """Rotation angle (deg) of the roll-pitch-yaw rows ``rpy`` (N, 3) away from identity."""
+    cf, sf = np.cos(rpy[:, 0]), np.sin(rpy[:, 0])
+    ct, st = np.cos(rpy[:, 1]), np.sin(rpy[:, 1])
+    cp, sp = np.cos(rpy[:, 2]), np.sin(rpy[:, 2])
+    trace = cp * ct + (sp * st * sf + cp * cf) + ct * cf  # trace of (2.1)
+    return np.degrees(np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0)))
+
+
 @register("micarosi_disturbance", "thesis §4.2.6 in simulation: circle under payload and pushes", "micarosi")
 def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioResult:
     """Run the scenario; see the module docstring."""
     sim_robot = robot.replace(effects={**robot.effects, **EFFECTS})
-    start = circle(0.0)
-    drive = SimulatedDrive(sim_robot, seed=seed, pose=start.pose)
     dt = robot.sample_times.control
-    gains = StackGains(
-        astsmc=ASTSMCGains(sample_time=dt, epsilon=0.3, omega=np.full(6, 21.213)), axial_damping=AXIAL_DAMPING
-    )
-    stack = Stack(robot, gains)  # the controller knows only the nominal robot file
-    stack.reset(start.pose)
-    n = int(DURATION_S / dt)
+    start = circle(0.0)
+    stack = Stack(robot, gains(dt))  # the controller knows only the nominal robot file
+    stack.reset(start.pose)  # homed at the start pose under the stack's holding tensions
+    drive = SimulatedDrive(sim_robot, seed=seed, pose=start.pose, tensions=stack.home_tensions)
+    n = int(round(DURATION_S / dt))
     T = np.arange(n) * dt
-    pos_err, rot_err = np.zeros(n), np.zeros(n)
-    fmin, fmax = np.inf, -np.inf
+    true_pose, fk_pose = np.empty((n, 6)), np.empty((n, 6))
+    fmin, fmax = np.full(n, np.inf), np.full(n, -np.inf)
     statuses: set[str] = set()
     drive.start()
     drive.activate()
     try:
         for k in range(n):
-            ref = circle(T[k])
-            o = stack.update(drive.read(), ref)
+            o = stack.update(drive.read(), circle(T[k]))
             statuses.add(o.status)
             drive.write(o.command)
             s = drive.plant.state
-            pos_err[k] = float(np.linalg.norm(s.pose[:3] - circle(T[k] + dt).pose[:3]))
-            dR = rpy_to_matrix(s.pose[3:])
-            rot_err[k] = float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1.0, 1.0))))
-            fmin, fmax = min(fmin, float(s.tension.min())), max(fmax, float(s.tension.max()))
+            true_pose[k], fk_pose[k] = s.pose, o.pose
+            fmin[k], fmax[k] = s.tension.min(), s.tension.max()
+            if not math.isfinite(fmax[k]) or fmax[k] > 10.0 * robot.tension.max:
+                break  # diverged: the metrics show it, no need to simulate on
     finally:
         drive.stop()
+    n_run = k + 1
+    T, true_pose, fk_pose, fmin, fmax = (
+        T[:n_run],
+        true_pose[:n_run],
+        fk_pose[:n_run],
+        fmin[:n_run],
+        fmax[:n_run],
+    )
+    ref = np.array([circle(t + dt).pose for t in T])  # the pose after each cycle's command
+    pos_err = np.linalg.norm(true_pose[:, :3] - ref[:, :3], axis=1)
+    rot_err = _angle_deg(true_pose[:, 3:])
+    rot_err_fk = _angle_deg(fk_pose[:, 3:])
     settled = T >= min(5.0, 0.5 * DURATION_S)
     early = np.nonzero((pos_err >= 0.01) & (T < 5.0))[0]
     conv = float(T[early[-1]] + dt) if early.size else 0.0
     metrics = {
         "max_pos_error_m": float(pos_err[settled].max()),
         "max_orient_error_deg": float(rot_err[settled].max()),
+        "max_orient_error_fk_deg": float(rot_err_fk[settled].max()),
         "rms_pos_error_m": float(np.sqrt(np.mean(pos_err[settled] ** 2))),
+        "rms_orient_error_deg": float(np.sqrt(np.mean(rot_err[settled] ** 2))),
         "convergence_time_s": conv,
-        "min_tension_N": fmin,
-        "max_tension_N": fmax,
+        "min_tension_N": float(fmin.min()),
+        "max_tension_N": float(fmax.max()),
+        "simulated_s": float(n_run * dt),
         "cycles_not_ok": float(len(statuses - {"ok"})),
     }
     passed = (
-        metrics["max_pos_error_m"] <= 0.01
+        n_run == n
+        and metrics["max_pos_error_m"] <= 0.01
         and metrics["max_orient_error_deg"] <= 0.01
-        and fmin >= robot.tension.min - 1e-6
-        and fmax <= robot.tension.max + 1e-6
+        and metrics["min_tension_N"] >= robot.tension.min - 1e-6
+        and metrics["max_tension_N"] <= robot.tension.max + 1e-6
     )
     figures: list[str] = []
     if out is not None:
         figures.append(str(_plot(T, pos_err, rot_err, Path(out))))
     return ScenarioResult(
         name="micarosi_disturbance", robot=robot.name, seed=seed, metrics=metrics, figures=figures,
-        passed=passed, notes="passes within 0.01 m and 0.01 deg after 5 s with tensions inside the limits",
+        passed=passed,
+        notes="passes within 0.01 m and 0.01 deg (true pose) after 5 s with true tensions inside the limits",
     )  # fmt: skip
 
 
