@@ -37,6 +37,18 @@ after the initial convergence (t >= 5 s), ``rms_pos_error_m``, ``convergence_tim
 error of the pose the controller measures (FK of the encoders), which is what the
 thesis could plot (Fig. 4.46).  Thesis: within +-0.01 m and +-0.001 deg, converged in
 < 0.5 s.
+
+Why the orientation stays above 0.01 deg here (measured 0.37 deg peak, 0.03 deg RMS):
+the drums are in the platform's dynamics.  With ``i / rho^2 = 0.39 kg`` per cable the
+effective mass ``M + J^T diag(i / rho^2) J`` is far from block-diagonal on the MiCaRoSi
+(its platform points sit +-0.11 m above and below the origin), so a force through the
+origin also turns the platform: the 100 N step along x accelerates it by (7.1, 4.5,
+12.9) rad/s^2 at the start of the circle (``(M + J^T M_d J)^{-1} F``), 0.15 deg in the
+first 20 ms -- before the 2 ms dead time, the 0.6 ms lag and the drum mode let any
+torque answer.  Between the events the 2 ms torque-path delay sets a 0.03-0.06 deg
+limit cycle of the rotational loop (0.025 deg with 1 ms; friction changes it little).
+The criterion is kept as the issue states it, so the scenario reports ``passed: false``
+on orientation.
 """
 
 from __future__ import annotations
