@@ -24,6 +24,12 @@ Friction is a sum of composable pieces, all torques at the motor (N m):
 * time-varying parameters (abrasion and lubrication, thesis (3.12)): piecewise-constant
   levels from a schedule, plus a linear drift.
 
+:class:`Winch` integrates one or more such drivetrains on their own (a motor on a test
+bench, or the drivetrain model (3.8)--(3.10) of the friction study of §3.2.1); inside the
+robot the simulated plant (:mod:`cdpr.plant`) couples them to the platform with the same
+friction kernels.  The low-level cascade of §3.1 and the command response (4.31) are in
+:mod:`drivers.simulated` (the drive owns them, as on the real robot).
+
 The scalar kernels are compiled with numba so the simulated plant calls the same code
 as the rest of the toolkit (one implementation of each law).
 """
@@ -47,6 +53,7 @@ __all__ = [
     "sign_star",
     "schedule_levels",
     "winch_acceleration",
+    "Winch",
 ]
 
 
@@ -249,3 +256,146 @@ def winch_acceleration(
             )
     out: FloatArray = (drive_b - fr) / J
     return out
+
+
+@numba.njit(cache=True)
+def _winch_steps(
+    theta: FloatArray,
+    omega: FloatArray,
+    stuck: npt.NDArray[np.bool_],
+    tau: FloatArray,
+    tension: FloatArray,
+    rho: FloatArray,
+    inertia: FloatArray,
+    stiffness: FloatArray,
+    viscous: float,
+    omega_s: float,
+    delta: float,
+    omega_eps: float,
+    times: FloatArray,
+    cs: FloatArray,
+    ss: FloatArray,
+    drift: float,
+    t0: float,
+    h: float,
+    n: int,
+    fric_out: FloatArray,
+) -> None:
+    """``n`` semi-implicit Euler steps of ``h`` of (4.30) with stick--slip (in place).
+
+    A stuck drum stays at rest while its net driving torque is within the break-away
+    level ``tau_s`` (the friction balances it, ``sign*`` (3.7)); beyond it, it breaks away
+    against the level ``tau_s``.  A sliding drum whose speed crosses zero (or falls inside
+    the Karnopp window ``omega_eps``) in a step stops there and the next step decides.
+    ``fric_out`` gets the friction torque of the last step.
+    """
+    for k in range(n):
+        t = t0 + k * h
+        tau_c, tau_s = schedule_levels(t, times, cs, ss, drift)
+        for i in range(theta.shape[0]):
+            drive = tau[i] - rho[i] * tension[i] - stiffness[i] * theta[i]
+            w = omega[i]
+            if stuck[i]:
+                if abs(drive) <= tau_s:
+                    fric_out[i] = drive
+                    continue
+                fr = math.copysign(tau_s, drive)
+                w_new = h * (drive - fr) / inertia[i]
+                stuck[i] = False
+            else:
+                fr = sliding_friction(w, viscous, tau_c, tau_s, omega_s, delta)
+                w_new = w + h * (drive - fr) / inertia[i]
+                crossed = w != 0.0 and w_new * w < 0.0 and tau_s > 0.0
+                if crossed or (abs(w_new) < omega_eps and abs(drive) <= tau_s and tau_s > 0.0):
+                    w_new = 0.0
+                    stuck[i] = True
+            fric_out[i] = fr
+            omega[i] = w_new
+            theta[i] += h * w_new
+
+
+class Winch:
+    """One or more drivetrains on their own, thesis (4.30) / (3.8)--(3.10).
+
+    ``i_M theta_ddot = tau - (r_D/n) f - tau_f - k_M theta`` per drivetrain (motor side:
+    ``theta`` rad, positive winding in; ``tau`` motor torque N m; ``f`` a cable tension
+    acting on the drum, N, 0 for a detached motor), with the friction ``tau_f`` of
+    :class:`FrictionParams` including stiction and the time schedule (3.12).  Fixed-step
+    semi-implicit Euler at ``h`` (default 0.1 ms), stick--slip as described in
+    :func:`_winch_steps`.  The length coordinate of (3.8) is ``l = (r_D / n) theta``
+    (:attr:`length`): with ``drum_radius = 1`` it is the motor angle, as in the friction
+    study of §3.2.1 whose Table 3.1 gives no drum.
+
+    Parameters
+    ----------
+    inertia : rotor + drum inertia at the motor, kg m^2 (one value or one per drivetrain)
+    friction : friction of every drivetrain (torques at the motor)
+    stiffness : motor stiffness ``k_M``, N m/rad
+    drum_radius, gear_ratio : ``r_D`` (m) and ``n``; ``rho = r_D / n``
+    m : number of drivetrains
+    step : integration step ``h``, s
+    """
+
+    def __init__(
+        self,
+        inertia: npt.ArrayLike,
+        friction: FrictionParams | None = None,
+        *,
+        stiffness: npt.ArrayLike = 0.0,
+        drum_radius: npt.ArrayLike = 1.0,
+        gear_ratio: npt.ArrayLike = 1.0,
+        m: int = 1,
+        step: float = 1e-4,
+    ) -> None:
+        def vec(name: str, v: npt.ArrayLike, positive: bool) -> FloatArray:
+            a = np.broadcast_to(np.asarray(v, dtype=float), (m,)).copy()
+            ok = np.all(np.isfinite(a)) and (np.all(a > 0) if positive else np.all(a >= 0))
+            if not ok:
+                raise ValueError(
+                    f"{name}: must be finite and {'> 0' if positive else '>= 0'}, got {a.tolist()}"
+                )
+            return a
+
+        if m < 1:
+            raise ValueError(f"m: need at least one drivetrain, got {m}")
+        if not (math.isfinite(step) and step > 0):
+            raise ValueError(f"step: must be > 0 s, got {step}")
+        self.m = m
+        self.inertia = vec("inertia", inertia, True)
+        self.stiffness = vec("stiffness", stiffness, False)
+        self.rho = vec("drum_radius", drum_radius, True) / vec("gear_ratio", gear_ratio, True)
+        self.friction = friction or FrictionParams()
+        self.h = float(step)
+        self._sched = self.friction.arrays()
+        self.t = 0.0
+        self.theta = np.zeros(m)
+        self.omega = np.zeros(m)
+        self.friction_torque = np.zeros(m)
+        self._stuck = np.full(m, self.friction.static > 0.0)
+
+    @property
+    def length(self) -> FloatArray:
+        """``l = rho theta`` (m,), the coordinate of (3.8)."""
+        return self.rho * self.theta
+
+    @property
+    def speed(self) -> FloatArray:
+        """``l_dot = rho omega`` (m,)."""
+        return self.rho * self.omega
+
+    def step(self, torque: npt.ArrayLike, duration: float, tension: npt.ArrayLike = 0.0) -> None:
+        """Advance ``duration`` s (a whole number of steps ``h``, at least one) under the
+        motor torques (m,) N m and cable tensions (m,) N held constant."""
+        tau = np.broadcast_to(np.asarray(torque, dtype=float), (self.m,)).copy()
+        f = np.broadcast_to(np.asarray(tension, dtype=float), (self.m,)).copy()
+        if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(f))):
+            raise ValueError("torque and tension must be finite")
+        n = max(1, int(round(duration / self.h)))
+        fp = self.friction
+        times, cs, ss = self._sched
+        _winch_steps(
+            self.theta, self.omega, self._stuck, tau, f, self.rho, self.inertia, self.stiffness,
+            fp.viscous, fp.stribeck_velocity, fp.stribeck_exponent, fp.stiction_velocity,
+            times, cs, ss, fp.drift, self.t, self.h, n, self.friction_torque,
+        )  # fmt: skip
+        self.t += n * self.h

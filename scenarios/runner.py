@@ -70,6 +70,7 @@ _MODULES = (
     "scenarios.observer",
     "scenarios.astsmc_vs_tsmc",
     "scenarios.micarosi_disturbance",
+    "scenarios.friction",
 )
 
 
