@@ -831,8 +831,14 @@ def test_external_wrench_rises_along_a_cosine_ramp(robot: RobotConfig) -> None:
         A = structure_matrix(s.pose, robot)
         t = p.t
         edge = min(t - 0.01, 0.09 - t)
-        scale = 0.0 if not 0.01 <= t < 0.09 else (1.0 if edge >= 0.02 else 0.5 - 0.5 * np.cos(np.pi * edge / 0.02))
-        ref = dyn.forward_dynamics(s.pose[3:], s.twist, A @ s.tension + scale * w, robot.platform, robot.gravity)
+        scale = (
+            0.0
+            if not 0.01 <= t < 0.09
+            else (1.0 if edge >= 0.02 else 0.5 - 0.5 * np.cos(np.pi * edge / 0.02))
+        )
+        ref = dyn.forward_dynamics(
+            s.pose[3:], s.twist, A @ s.tension + scale * w, robot.platform, robot.gravity
+        )
         np.testing.assert_allclose(s.acceleration, ref, rtol=0, atol=1e-9 * max(1.0, np.abs(ref).max()))
     with pytest.raises(ValueError, match="rise"):
         Plant(with_effects(robot, external_wrench={"events": [{**ev["events"][0], "rise": 0.05}]}))
