@@ -6,7 +6,7 @@ Per cycle (thesis Fig. 3.31, §4.2.6)::
                 --ASTSMC + feed-forward (3.30)-(3.35)--> wrench u
                 --tension distribution (improved closed form, §3.2)--> tensions f
                 --> torques tau = (r_D / n) f            (torque mode; (4.32) is the drive's unit)
-                 or virtual lengths (3.1)-(3.3)          (position mode)
+                 or virtual lengths (3.1)                (position mode)
 
 Nothing raises inside :meth:`Stack.update`: it returns a :class:`StackOutput` whose
 ``status`` says what went wrong (forward kinematics did not converge, no feasible
@@ -34,6 +34,7 @@ from cdpr.rotations import euler_rates_to_world_rates
 from cdpr.signals import AxisMode, Command, Measurement
 from cdpr.types import FloatArray
 from controllers.differentiator import LevantDifferentiator
+from controllers.friction import tension_length_offset
 from controllers.smc import AdaptiveSuperTwisting, ASTSMCGains
 from controllers.tension import RealTimeDistributor, Reference
 
@@ -345,9 +346,16 @@ class Stack:
             cmd = Command.uniform(AxisMode.TORQUE, tau)
         else:
             # (3.1): the desired lengths of the reference, shortened by the stretch the
-            # tension needs (open loop, from E S), with the torques as feed-forward
+            # tension needs (open loop, from E S) beyond the stretch at homing, with the
+            # torques as feed-forward
             l_des = self.kin.lengths(np.asarray(reference.pose, dtype=float))
-            cmd = Command.uniform(AxisMode.POSITION, l_des - f * l_des * self._compliance, tau)
+            ea = self.robot.cable.axial_stiffness
+            virt = (
+                l_des
+                + tension_length_offset(f, l_des, ea)
+                - tension_length_offset(self.home_tensions, l_des, ea)
+            )
+            cmd = Command.uniform(AxisMode.POSITION, virt, tau)
         return StackOutput(cmd, "ok", pose, z1, z2, wrench, f, sigma, lam1)
 
     def _hold(self, status: str, pose: FloatArray) -> StackOutput:

@@ -65,12 +65,32 @@ def test_position_mode_commands_virtual_lengths_with_torque_feedforward():
     drive.start()
     drive.activate()
     m = drive.read()
+    stack.reset(drive.plant.pose0, home_tensions=np.full(ROBOT.m, 40.0))
     out = stack.update(m, TrajectoryPoint.hold(drive.plant.pose0))
     assert out.status == "ok" and set(out.command.modes) == {AxisMode.POSITION}
-    # shorter than the geometric lengths by the elastic stretch f L / (E S)
-    stretch = m.lengths - out.command.setpoints
-    np.testing.assert_allclose(stretch, out.tensions * m.lengths / ROBOT.cable.axial_stiffness, rtol=1e-3)
+    # (3.1): shorter than the geometric lengths by the stretch beyond the homing one
+    ea = ROBOT.cable.axial_stiffness
+    l = stack.kin.lengths(drive.plant.pose0)
+    expected = l - l * out.tensions / (ea + out.tensions) + l * 40.0 / (ea + 40.0)
+    np.testing.assert_allclose(out.command.setpoints, expected, rtol=0, atol=1e-12)
     np.testing.assert_allclose(out.command.feedforward, stack.rho * out.tensions)
+
+
+def test_position_mode_sets_the_distributed_tensions_on_elastic_cables():
+    """Virtual lengths make a position-mode drive carry the stack's tensions (3.1)."""
+    elastic = ROBOT.replace(effects={"cable_elasticity": {}})
+    pose = np.r_[0.05, -0.1, 0.85, 0.0, 0.0, 0.0]
+    stack = Stack(ROBOT, StackGains(astsmc=ASTSMCGains(sample_time=1e-3), output=OutputMode.POSITION))
+    stack.reset(pose)
+    drive = SimulatedDrive(elastic, pose=pose + np.r_[0.002, 0, 0, 0, 0, 0], tensions=stack.home_tensions)
+    drive.start()
+    drive.activate()
+    for _ in range(1500):
+        out = stack.update(drive.read(), TrajectoryPoint.hold(pose))
+        drive.write(out.command)
+    s = drive.plant.state
+    assert np.abs(s.pose[:3] - pose[:3]).max() < 2e-4
+    np.testing.assert_allclose(s.tension, out.tensions, atol=2.0)
 
 
 def test_inconsistent_lengths_hold_the_last_tensions_without_raising():
