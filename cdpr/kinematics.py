@@ -545,7 +545,9 @@ class ForwardKinematics:
         if J is None:
             J = self._residual_jacobian(x, np.zeros(self._m))[1]
         self._Jpinv = np.asarray(np.linalg.solve(J.T @ J, J.T), dtype=float)
-        self._rho = 1.0
+        # a fresh Jacobian: no slow contraction seen with it yet (1.0 here made every solve
+        # that stopped on a tiny step, e.g. at rest, refresh again: measured 1 refresh/cycle)
+        self._rho = 0.0
 
     # -- solving ----------------------------------------------------------------------
     def solve(self, lengths: npt.ArrayLike, x0: npt.ArrayLike | None = None) -> FKResult:

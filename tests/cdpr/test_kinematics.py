@@ -297,3 +297,20 @@ def test_fk_rejects_bad_input():
         cable_lengths(np.zeros(6), MICAROSI, "bogus")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="pose"):
         cable_lengths(np.zeros(5), MICAROSI)
+
+
+def test_warm_started_fk_at_rest_keeps_its_jacobian() -> None:
+    """At rest every solve stops on a tiny first step: the kept pseudo-inverse must not be
+    rebuilt each time (it was, once per cycle, when a refresh marked the contraction unknown)."""
+    robot = load_robot("micarosi")
+    fk = ForwardKinematics(robot)
+    pose = np.array([0.05, -0.1, 0.85, 0.01, -0.02, 0.03])
+    lengths = cable_lengths(pose, robot)
+    calls = []
+    orig = fk._refresh
+    fk._refresh = lambda x, J=None: (calls.append(1), orig(x, J))[1]  # type: ignore[method-assign]
+    for _ in range(50):
+        res = fk.solve(lengths)
+        assert res.converged
+    assert len(calls) <= 2, len(calls)
+    np.testing.assert_allclose(res.pose, pose, atol=1e-10)
