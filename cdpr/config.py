@@ -22,7 +22,7 @@ import math
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
@@ -48,6 +48,9 @@ __all__ = [
     "TensionLimits",
     "SampleTimes",
     "WorkspaceBox",
+    "CanBusConfig",
+    "DriveAxisConfig",
+    "DriveConfig",
     "RobotConfig",
     "preset_names",
     "load_robot",
@@ -244,6 +247,71 @@ class WorkspaceBox(_Model):
         return self
 
 
+_CAN_BITRATES = (10_000, 20_000, 50_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
+
+
+class CanBusConfig(_Model):
+    """One CAN bus of the drives (a python-can interface and channel)."""
+
+    channel: str = Field(min_length=1, description="python-can channel, e.g. can0")
+    interface: str = Field(default="virtual", min_length=1, description="python-can interface (socketcan)")
+    bitrate: int = Field(default=1_000_000, description="bit rate in bit/s")
+
+    @field_validator("bitrate")
+    @classmethod
+    def _standard_bitrate(cls, v: int) -> int:
+        if v not in _CAN_BITRATES:
+            raise ValueError(f"must be one of the CAN bit rates {', '.join(map(str, _CAN_BITRATES))} bit/s")
+        return v
+
+
+class DriveAxisConfig(_Model):
+    """Where the drive of one axis sits: its bus (index into ``drive.buses``) and node id."""
+
+    bus: int = Field(default=0, ge=0)
+    node_id: int = Field(ge=1, le=127)
+
+
+class DriveConfig(_Model):
+    """The drives of the robot: simulated, or CiA 402 servo drives over CANopen (``drivers``).
+
+    Without ``buses`` a ``canopen`` drive runs simulated CiA 402 nodes on virtual buses
+    (as many as ``axes`` names, or as the bus budget needs).  ``axes`` lists one entry
+    per cable; by default node ids 1..m, consecutive axes sharing a bus.
+    """
+
+    kind: Literal["sim", "canopen"] = "sim"
+    buses: list[CanBusConfig] = Field(default_factory=list)
+    axes: list[DriveAxisConfig] | None = None
+    heartbeat_period: Positive = Field(default=0.05, description="producer heartbeat time of the drives in s")
+    heartbeat_timeout: Positive = Field(default=0.3, description="heartbeat consumer timeout in s")
+    pdo_timeout_cycles: int = Field(default=5, ge=1, description="cycles without a TPDO before a fault")
+    max_bus_load: float = Field(default=0.8, gt=0, le=1, description="largest accepted bus load (fraction)")
+    object_dictionary: str | None = Field(default=None, description="EDS or DCF file of the drives")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> DriveConfig:
+        if self.heartbeat_timeout <= self.heartbeat_period:
+            raise ValueError("heartbeat_timeout must be > heartbeat_period")
+        if self.axes is not None:
+            if self.buses:
+                for k, ax in enumerate(self.axes):
+                    if ax.bus >= len(self.buses):
+                        raise ValueError(
+                            f"axes.{k}.bus is {ax.bus} but only {len(self.buses)} buses are listed "
+                            f"(0..{len(self.buses) - 1})"
+                        )
+            seen: dict[tuple[int, int], int] = {}
+            for k, ax in enumerate(self.axes):
+                key = (ax.bus, ax.node_id)
+                if key in seen:
+                    raise ValueError(
+                        f"axes.{k} and axes.{seen[key]} both use node id {ax.node_id} on bus {ax.bus}"
+                    )
+                seen[key] = k
+        return self
+
+
 class RobotConfig(_Model):
     """One validated description of a cable-driven parallel robot.
 
@@ -272,6 +340,7 @@ class RobotConfig(_Model):
         default_factory=dict,
         description="physical effects of the simulated plant and their parameters (cdpr.plant)",
     )
+    drive: DriveConfig | None = Field(default=None, description="drive kind and field-bus settings (drivers)")
 
     @field_validator("anchors", "platform_points")
     @classmethod
@@ -287,6 +356,8 @@ class RobotConfig(_Model):
             val = getattr(self, key)
             if isinstance(val, list) and len(val) != m:
                 raise ValueError(f"{key} has {len(val)} entries but the robot has {m} cables")
+        if self.drive is not None and self.drive.axes is not None and len(self.drive.axes) != m:
+            raise ValueError(f"drive.axes has {len(self.drive.axes)} entries but the robot has {m} cables")
         return self
 
     # --- derived arrays (cached; the model is frozen) -------------------------------

@@ -2,9 +2,11 @@
 
 A joint-space PID with closed-form tension feed-forward
 (:class:`controllers.joint_space.JointSpacePID`) commands motor torques through the
-:class:`drivers.simulated.SimulatedDrive` at the control rate; the reference is the
-start pose moved by (10, -10, 10) mm and 2 degrees of yaw.  Metrics, from the true
-plant state:
+drive at the control rate -- :class:`drivers.simulated.SimulatedDrive` (``drive="sim"``)
+or :class:`drivers.canopen_drive.CANopenDrive` with simulated CiA 402 nodes on virtual
+CAN buses (``drive="canopen"``), made by :func:`drivers.factory.make_drive`; the
+reference is the start pose moved by (10, -10, 10) mm and 2 degrees of yaw.  Metrics,
+from the true plant state:
 
 ``max_pos_error_m``      largest position error after settling (t >= 1.5 s); passes at <= 1 mm
 ``max_rot_error_rad``    largest orientation error after settling
@@ -22,7 +24,7 @@ from cdpr.config import RobotConfig
 from cdpr.rotations import rpy_to_matrix
 from controllers.joint_space import JointSpacePID
 from drivers.base import AxisMode, Command, WriteStatus
-from drivers.simulated import SimulatedDrive
+from drivers.factory import DriveSpec, make_drive, simulated_plant
 from scenarios.runner import ScenarioResult, register
 
 DURATION_S = 3.0
@@ -31,10 +33,15 @@ STEP = np.array([0.01, -0.01, 0.01, 0.0, 0.0, np.radians(2.0)])
 
 
 @register("hold", "move to and hold a pose with a joint-space PID (plant + drive end to end)", "micarosi")
-def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioResult:
-    """Run the scenario; see the module docstring."""
-    drive = SimulatedDrive(robot, seed=seed)
-    plant = drive.plant
+def run(
+    robot: RobotConfig, seed: int = 0, out: Path | None = None, drive: str | DriveSpec | None = None
+) -> ScenarioResult:
+    """Run the scenario through the drive ``drive`` names (``None``: the robot file's choice).
+
+    See the module docstring.
+    """
+    drv = make_drive(robot, drive, seed=seed)
+    plant = simulated_plant(drv)
     reference = plant.pose0 + STEP
     ctrl = JointSpacePID(robot, reference)
     dt = robot.sample_times.control
@@ -44,13 +51,13 @@ def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioR
     rot_err = np.zeros(n)
     tensions = np.zeros((n, robot.m))
     R_ref = rpy_to_matrix(reference[3:])
-    drive.start()
-    drive.activate()
+    drv.start()
+    drv.activate()
     try:
         for k in range(n):
-            meas = drive.read()
+            meas = drv.read()
             tau = ctrl.update(meas.lengths, meas.velocities, dt)
-            status = drive.write(Command.uniform(AxisMode.TORQUE, tau))
+            status = drv.write(Command.uniform(AxisMode.TORQUE, tau))
             if status is not WriteStatus.OK:
                 raise RuntimeError(f"the drive refused the command: {status.value}")
             s = plant.state
@@ -60,7 +67,7 @@ def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioR
             rot_err[k] = float(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1.0, 1.0)))
             tensions[k] = s.tension
     finally:
-        drive.stop()
+        drv.stop()
     settled = t >= SETTLED_AFTER_S
     outside = np.nonzero(pos_err > 1e-3)[0]
     settling = float(t[outside[-1]]) if outside.size else 0.0
@@ -88,7 +95,7 @@ def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioR
         figures=figures,
         passed=passed,
         notes="passes when the position error after 1.5 s stays <= 1 mm and every tension stays "
-        "inside the robot's limits",
+        f"inside the robot's limits (drive: {type(drv).__name__})",
     )
 
 

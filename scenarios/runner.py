@@ -3,11 +3,18 @@
 A scenario is a named, runnable simulation experiment: it takes a robot, a seed and an
 output directory, writes its figures (PNG) there and returns its metrics as a
 :class:`ScenarioResult`, which serialises to the one JSON object the CLI prints.
+
+A scenario that runs its loop through a drive takes the keyword ``drive`` (``"sim"``,
+``"canopen"`` or a :class:`drivers.factory.DriveSpec`) and builds its drive with
+:func:`drivers.factory.make_drive`; :meth:`Scenario.execute` passes the choice of
+``cdpr scenario run --drive ...`` on, and refuses a CANopen drive for a scenario that
+has none.
 """
 
 from __future__ import annotations
 
 import importlib
+import inspect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -15,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from cdpr.config import RobotConfig
+from drivers.factory import DriveSpec
 
 __all__ = ["Scenario", "ScenarioResult", "register", "scenarios", "get"]
 
@@ -55,12 +63,34 @@ class ScenarioResult:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A registered scenario: ``run(robot, seed, out_dir) -> ScenarioResult``."""
+    """A registered scenario: ``run(robot, seed, out_dir[, drive=...]) -> ScenarioResult``.
+
+    ``takes_drive`` says whether ``run`` accepts the keyword ``drive``.
+    """
 
     name: str
     summary: str
     default_robot: str
     run: Callable[[RobotConfig, int, Path | None], ScenarioResult]
+    takes_drive: bool = False
+
+    def execute(
+        self, robot: RobotConfig, seed: int, out: Path | None, drive: str | DriveSpec | None = None
+    ) -> ScenarioResult:
+        """Run with the drive choice ``drive`` (``None``: the robot file's ``drive.kind``, else sim).
+
+        Raises :class:`ValueError` when a CANopen drive is asked explicitly of a
+        scenario that does not run through a drive (a robot file's ``drive.kind`` does
+        not stop such a scenario: it has no drive to configure).
+        """
+        if self.takes_drive:
+            return self.run(robot, seed, out, drive=drive)  # type: ignore[call-arg]
+        if DriveSpec.of(drive).kind == "canopen":
+            raise ValueError(
+                f"scenario '{self.name}' integrates its model directly and has no drive: "
+                "--drive canopen does not apply to it"
+            )
+        return self.run(robot, seed, out)
 
 
 _REGISTRY: dict[str, Scenario] = {}
@@ -83,7 +113,8 @@ def register(name: str, summary: str, default_robot: str) -> Callable[
     def deco(
         fn: Callable[[RobotConfig, int, Path | None], ScenarioResult],
     ) -> Callable[[RobotConfig, int, Path | None], ScenarioResult]:
-        _REGISTRY[name] = Scenario(name, summary, default_robot, fn)
+        takes = "drive" in inspect.signature(fn).parameters
+        _REGISTRY[name] = Scenario(name, summary, default_robot, fn, takes)
         return fn
 
     return deco

@@ -5,7 +5,9 @@
 ``cdpr kinematics fk``         pose of measured cable lengths
 ``cdpr kinematics compare``    simplified vs pulley kinematics over the workspace (§4.2.2)
 ``cdpr workspace``             the wrench-feasible workspace, its volume, mesh and figure
-``cdpr scenario list|run``     the simulation experiments (``scenarios/``)
+``cdpr scenario list|run``     the simulation experiments (``scenarios/``); ``run`` takes
+                               ``--drive sim|canopen`` and ``--can-interface``,
+                               ``--can-channel``, ``--can-bitrate`` (``drivers.factory``)
 
 Every command takes ``--json`` and then prints one JSON object on stdout.  Errors
 go to stderr with exit code 2 (bad input) or 1 (a computation that did not succeed,
@@ -326,13 +328,35 @@ def cmd_scenario_run(args: argparse.Namespace, con: Console) -> int:
         sc = get(args.name)
     except KeyError as e:
         raise UsageError(str(e.args[0])) from None
+    from drivers.cia402 import DriveConfigError
+    from drivers.factory import DriveSpec
+
     robot = _robot(args.robot or sc.default_robot)
+    channels = tuple(c for c in (args.can_channel or "").split(",") if c.strip())
+    can_given = args.can_interface is not None or channels or args.can_bitrate is not None
+    try:
+        spec = DriveSpec(
+            kind=args.drive, interface=args.can_interface, channels=channels, bitrate=args.can_bitrate
+        )
+        kind = spec.resolved_kind(robot)
+    except DriveConfigError as e:
+        raise UsageError(f"--drive: {e}") from None
+    if can_given and kind != "canopen":
+        raise UsageError("--can-interface, --can-channel and --can-bitrate need --drive canopen")
     out = _out_dir(args.out)
     err = Console(stderr=True)
-    err.print(f"running scenario [bold]{sc.name}[/] on {robot.name} (seed {args.seed}) ...")
+    err.print(f"running scenario [bold]{sc.name}[/] on {robot.name} (seed {args.seed}, drive {kind}) ...")
     t0 = time.perf_counter()
-    res = sc.run(robot, args.seed, out)
+    try:
+        res = sc.execute(robot, args.seed, out, drive=spec if (args.drive or can_given) else None)
+    except DriveConfigError as e:
+        raise UsageError(f"drive configuration: {e}") from None
+    except ValueError as e:
+        if "has no drive" in str(e):
+            raise UsageError(str(e)) from None
+        raise
     d = res.to_dict()
+    d["drive"] = kind
     d["wall_time_s"] = time.perf_counter() - t0
     if not args.json:
         t = Table(title=f"scenario {sc.name} on {robot.name}: {'passed' if res.passed else 'FAILED'}")
@@ -424,6 +448,17 @@ def build_parser() -> argparse.ArgumentParser:
     psr.add_argument("--out", default=None, help="directory for the figures")
     psr.add_argument("--seed", type=int, default=0)
     psr.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    psr.add_argument(
+        "--drive", choices=("sim", "canopen"), default=None,
+        help="simulated drive, or CiA 402 drives over CANopen (default: the robot file's drive.kind, or sim)",
+    )  # fmt: skip
+    psr.add_argument(
+        "--can-interface", default=None,
+        help="python-can interface of the CAN buses (socketcan, pcan, ...); default: the robot file's, "
+        "else virtual buses with simulated CiA 402 nodes",
+    )  # fmt: skip
+    psr.add_argument("--can-channel", default=None, help="CAN channel(s), comma-separated, one per bus")
+    psr.add_argument("--can-bitrate", type=int, default=None, help="bit rate of every bus in bit/s")
     psr.set_defaults(func=cmd_scenario_run)
     return p
 

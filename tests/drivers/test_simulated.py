@@ -120,8 +120,10 @@ def test_plant_error_gives_fault_state_not_exception(monkeypatch, how):
     good = run(d, 5)[-1]
     plant = d.plant
     if how == "step_raises":
+
         def boom(*a, **k):
             raise FloatingPointError("diverged")
+
         monkeypatch.setattr(plant, "step", boom)
     else:
         real = plant.measure
@@ -130,6 +132,7 @@ def test_plant_error_gives_fault_state_not_exception(monkeypatch, how):
             pm = real()
             pm.cable_length[3] = np.nan
             return pm
+
         monkeypatch.setattr(plant, "measure", nan_measure)
     meas = d.read()  # must not raise
     assert d.state is Lifecycle.FAULT
@@ -329,10 +332,13 @@ def test_encoder_spike_is_one_sample():
     assert ms[k].motor_angles[6] == pytest.approx(ms[k - 1].motor_angles[6] - 0.003 / 0.019575)
 
 
-@pytest.mark.parametrize("fault", [
-    Fault("slack_cable", axis=3, start=0.01, magnitude=0.02),
-    Fault("broken_cable", axis=3, start=0.01),
-])
+@pytest.mark.parametrize(
+    "fault",
+    [
+        Fault("slack_cable", axis=3, start=0.01, magnitude=0.02),
+        Fault("broken_cable", axis=3, start=0.01),
+    ],
+)
 def test_slack_and_broken_cable(fault):
     d, _ = running()
     d.inject(fault)
