@@ -61,7 +61,7 @@ import numpy as np
 from cdpr.config import RobotConfig
 from controllers.smc import ASTSMCGains
 from controllers.stack import Stack, StackGains, TrajectoryPoint
-from drivers.simulated import SimulatedDrive
+from drivers.factory import DriveSpec, make_drive, simulated_plant
 from scenarios.runner import ScenarioResult, register
 
 DURATION_S = 160.0
@@ -114,33 +114,37 @@ def _angle_deg(rpy: np.ndarray) -> np.ndarray:
 
 
 @register("micarosi_disturbance", "thesis §4.2.6 in simulation: circle under payload and pushes", "micarosi")
-def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioResult:
-    """Run the scenario; see the module docstring."""
+def run(
+    robot: RobotConfig, seed: int = 0, out: Path | None = None, drive: str | DriveSpec | None = None
+) -> ScenarioResult:
+    """Run the scenario through the drive ``drive`` names (``None``: the robot file's
+    choice, :func:`drivers.factory.make_drive`); see the module docstring."""
     sim_robot = robot.replace(effects={**robot.effects, **EFFECTS})
     dt = robot.sample_times.control
     start = circle(0.0)
     stack = Stack(robot, gains(dt))  # the controller knows only the nominal robot file
     stack.reset(start.pose)  # homed at the start pose under the stack's holding tensions
-    drive = SimulatedDrive(sim_robot, seed=seed, pose=start.pose, tensions=stack.home_tensions)
+    drv = make_drive(sim_robot, drive, seed=seed, pose=start.pose, tensions=stack.home_tensions)
+    plant = simulated_plant(drv)
     n = int(round(DURATION_S / dt))
     T = np.arange(n) * dt
     true_pose, fk_pose = np.empty((n, 6)), np.empty((n, 6))
     fmin, fmax = np.full(n, np.inf), np.full(n, -np.inf)
     statuses: set[str] = set()
-    drive.start()
-    drive.activate()
+    drv.start()
+    drv.activate()
     try:
         for k in range(n):
-            o = stack.update(drive.read(), circle(T[k]))
+            o = stack.update(drv.read(), circle(T[k]))
             statuses.add(o.status)
-            drive.write(o.command)
-            s = drive.plant.state
+            drv.write(o.command)
+            s = plant.state
             true_pose[k], fk_pose[k] = s.pose, o.pose
             fmin[k], fmax[k] = s.tension.min(), s.tension.max()
             if not math.isfinite(fmax[k]) or fmax[k] > 10.0 * robot.tension.max:
                 break  # diverged: the metrics show it, no need to simulate on
     finally:
-        drive.stop()
+        drv.stop()
     n_run = k + 1
     T, true_pose, fk_pose, fmin, fmax = (
         T[:n_run],
