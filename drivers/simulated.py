@@ -355,7 +355,10 @@ class SimulatedDrive(Drive):
         self._rho = p.rho_nominal.copy()
         self._home = plant.home_lengths.copy()
         self._limit = p.torque_limit.copy()  # the cascade's view of the current limits (anti-windup)
-        self._omega_max = np.array([mo.rated_speed for mo in robot.motor_list])
+        # no rated speed in the robot file: the velocity loop is not limited
+        self._omega_max = np.array(
+            [math.inf if mo.rated_speed is None else mo.rated_speed for mo in robot.motor_list]
+        )
 
         act = robot.effects.get("actuation") or {}
         self._dead_time = float(act.get("dead_time", 0.0))

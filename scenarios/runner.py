@@ -101,6 +101,7 @@ _MODULES = (
     "scenarios.astsmc_vs_tsmc",
     "scenarios.micarosi_disturbance",
     "scenarios.friction",
+    "scenarios.ukf_estimation",
 )
 
 

@@ -18,30 +18,23 @@ Everything runs in one Python process: master, nodes and plant share one interpr
 lock, so the figures are the cost of Python per frame, not of the bus (a real 1 Mbit/s
 bus carries one 8-byte frame in 135 us).
 
-Run: ``python benchmarks/canopen.py [--cycles N] [--seconds S]``
+Run: ``python benchmarks/canopen_bus.py [--cycles N] [--seconds S]``
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import os
-import sys
 import time
 
-# run as ``python benchmarks/canopen.py`` this file's folder is sys.path[0], and this file
-# would shadow the ``canopen`` package that the drivers import
-if sys.path and os.path.abspath(sys.path[0] or ".") == os.path.dirname(os.path.abspath(__file__)):
-    sys.path.pop(0)
+import can
+import numpy as np
 
-import can  # noqa: E402
-import numpy as np  # noqa: E402
-
-from cdpr.config import RobotConfig, load_robot  # noqa: E402
-from drivers.base import AxisMode, Command  # noqa: E402
-from drivers.cia402 import CLASSIC_LAYOUT, FD_LAYOUT, bus_load, max_rate, plan_buses  # noqa: E402
-from drivers.cia402_node import simulated_canopen_drive  # noqa: E402
-from drivers.simulated import SimulatedDrive  # noqa: E402
+from cdpr.config import RobotConfig, load_robot
+from drivers.base import AxisMode, Command
+from drivers.cia402 import CLASSIC_LAYOUT, FD_LAYOUT, bus_load, max_rate, plan_buses
+from drivers.cia402_node import simulated_canopen_drive
+from drivers.simulated import SimulatedDrive
 
 
 def budget(m: int, rate: float) -> float:
