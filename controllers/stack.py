@@ -34,6 +34,7 @@ from cdpr.rotations import euler_rates_to_world_rates
 from cdpr.signals import AxisMode, Command, Measurement
 from cdpr.types import FloatArray
 from controllers.differentiator import LevantDifferentiator
+from controllers.estimation import Estimator
 from controllers.friction import tension_length_offset
 from controllers.smc import AdaptiveSuperTwisting, ASTSMCGains
 from controllers.tension import RealTimeDistributor, Reference
@@ -190,10 +191,17 @@ class Stack:
     gains : :class:`StackGains`; default thesis values (``T_e`` = the control period)
     controller : optional :class:`TaskController` replacing the ASTSMC (the baseline for
         comparisons); the differentiator, the distribution and the output stay the same
+    estimator : optional :class:`controllers.estimation.Estimator` (dual KF/UKF, thesis
+        §3.4) replacing forward kinematics + differentiator as the source of the pose and
+        its rate; an unhealthy estimate holds the last tensions (status ``estimator_...``)
     """
 
     def __init__(
-        self, robot: RobotConfig, gains: StackGains | None = None, controller: TaskController | None = None
+        self,
+        robot: RobotConfig,
+        gains: StackGains | None = None,
+        controller: TaskController | None = None,
+        estimator: Estimator | None = None,
     ) -> None:
         self.robot = robot
         self.dt = float(robot.sample_times.control)
@@ -219,6 +227,7 @@ class Stack:
         )
         self.home_tensions = np.full(robot.m, robot.tension.min)
         self._external = controller
+        self.estimator = estimator
         self._build()
 
     def _build(self) -> None:
@@ -279,6 +288,8 @@ class Stack:
         self.fk.reset()
         if pose is not None:
             self.fk.last = np.asarray(pose, dtype=float).copy()
+        if self.estimator is not None:
+            self.estimator.reset(pose)
         if home_tensions is not None:
             self.home_tensions = check_vector("home_tensions", home_tensions, self.robot.m)
         elif pose is not None:
@@ -305,15 +316,21 @@ class Stack:
         lengths = measurement.lengths
         if g.stretch_compensation:
             lengths = lengths + (self._f_lp - self.home_tensions) * lengths * self._compliance
-        res = self.fk.solve(lengths)
-        if not res.converged:
-            return self._hold("fk_not_converged", res.pose)
-        pose = res.pose
-        if not self._started:
-            self.diff.reset(pose)
-            self._started = True
-        est = self.diff.update(pose).value  # rows: pose, rate, acceleration
-        z1, z2 = est[0], est[1]
+        if self.estimator is not None:
+            se = self.estimator.update(measurement)
+            if not se.healthy:
+                return self._hold(f"estimator_{se.status}", se.pose)
+            pose, z1, z2 = se.pose, se.pose, se.rate
+        else:
+            res = self.fk.solve(lengths)
+            if not res.converged:
+                return self._hold("fk_not_converged", res.pose)
+            pose = res.pose
+            if not self._started:
+                self.diff.reset(pose)
+                self._started = True
+            est = self.diff.update(pose).value  # rows: pose, rate, acceleration
+            z1, z2 = est[0], est[1]
         omega = euler_rates_to_world_rates(z1[3:]) @ z2[3:]
         xbar = np.concatenate([pose, z2[:3], omega])
         if self._external is None:

@@ -193,3 +193,19 @@ def test_stretch_compensation_recovers_the_true_pose_on_elastic_cables():
     off, on = fk_error(False), fk_error(True)
     assert off > 1e-4  # the change of stretch is visible (m / rad)
     assert on < 0.2 * off, (on, off)
+
+
+def test_stack_runs_on_the_dual_kf_ukf_estimator_instead_of_fk_and_differentiator():
+    """Thesis §3.4 in the loop: the estimator supplies pose and rate; the circle is tracked."""
+    from controllers.estimation import Estimator
+
+    drive = SimulatedDrive(ROBOT)
+    drive.start()
+    drive.activate()
+    est = Estimator(ROBOT)
+    stack = Stack(ROBOT, estimator=est)
+    stack.reset(drive.plant.pose0)
+    errs, statuses, tensions = run(stack, drive, 2.0, circle)
+    assert statuses == {"ok"}
+    assert errs[1000:].max() < 1e-3
+    assert tensions.min() > ROBOT.tension.min - 1e-6 and tensions.max() < ROBOT.tension.max
