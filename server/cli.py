@@ -460,6 +460,10 @@ def build_parser() -> argparse.ArgumentParser:
     psr.add_argument("--can-channel", default=None, help="CAN channel(s), comma-separated, one per bus")
     psr.add_argument("--can-bitrate", type=int, default=None, help="bit rate of every bus in bit/s")
     psr.set_defaults(func=cmd_scenario_run)
+
+    from server.serve import add_parser as add_serve
+
+    add_serve(sub)
     return p
 
 

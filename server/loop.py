@@ -1,0 +1,570 @@
+"""The real-time loop: its own process, absolute deadlines, a lock-light channel.
+
+:class:`LoopProcess` starts :func:`_run` in a separate process (``spawn``): the cycle
+read -> :class:`~controllers.stack.Stack` -> :class:`~server.supervisor.Supervisor` ->
+write runs there at a fixed rate, never beside uvicorn, zenoh or viser threads, which
+share one interpreter lock with whatever runs next to them.
+
+Scheduling: the deadline of cycle ``k`` is ``t0 + k T``; the loop sleeps until
+``spin_us`` before it, then spins on ``perf_counter_ns``.  Lateness (start minus deadline)
+and compute time are measured every cycle; a cycle that ends after the next deadline is
+an *overrun*, and deadlines already missed are skipped (counted, never run late in a
+burst).
+
+Channel to the service:
+
+* **state** -- a shared-memory block (:class:`StateBlock`) the loop writes every cycle
+  under a sequence lock (odd while writing); readers copy and retry on a torn read.
+* **commands** -- a one-way pipe polled once per cycle, so a trajectory, gains or a mode
+  takes effect at a cycle boundary, never half-applied.
+* **e-stop** -- a flag in the shared block read every cycle (it reaches the drives in the
+  next cycle, without waiting behind queued commands).
+* **events** -- a one-way pipe back (lifecycle changes, violations, trajectory ends).
+
+Lifecycle of the loop (ros2_control's): ``inactive`` (reading and publishing, drives
+holding, nothing commanded) -> ``active`` (commands flow) -> ``fault`` (a ``stop``
+violation: drives deactivated, holding, until ``reset_fault``) ; ``stopped`` at the end.
+A ``hold`` violation keeps ``active`` and holds the present pose.
+
+The loop dies with its parent (``PR_SET_PDEATHSIG`` on Linux; a parent check every 100
+cycles elsewhere): the drives are stopped and the recording closed on the way out.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import enum
+import math
+import multiprocessing as mp
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+from multiprocessing.shared_memory import SharedMemory
+from typing import Any
+
+import numpy as np
+
+from cdpr.config import RobotConfig
+from cdpr.rotations import rpy_to_matrix
+from cdpr.types import FloatArray
+
+__all__ = ["Lifecycle", "LoopConfig", "StateBlock", "LoopProcess", "MODE_CODES"]
+
+
+class Lifecycle(enum.IntEnum):
+    """Lifecycle of the loop; see the module docstring."""
+
+    CONFIGURED = 0
+    INACTIVE = 1
+    ACTIVE = 2
+    FAULT = 3
+    STOPPED = 4
+
+
+MODE_CODES = {"torque": 0, "position": 1}
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """What the loop process needs (picklable).
+
+    ``robot`` the robot file as a dict; ``rate_hz`` the cycle rate in wall time (each
+    cycle advances the controlled time by the robot's control period; a CANopen drive
+    needs the two equal); ``drive`` ``"sim"``
+    or ``"canopen"`` (:func:`drivers.factory.make_drive`); ``record`` a recording path or
+    ``None``; ``spin_us`` the busy-wait before each deadline; ``activate`` go ``active``
+    at once (else start ``inactive``); ``gains`` a :class:`controllers.stack.StackGains`
+    or ``None`` for the defaults; ``seed`` of the simulated plant.
+    """
+
+    robot: dict[str, Any]
+    rate_hz: float = 1000.0
+    drive: Any = "sim"
+    record: str | None = None
+    spin_us: float = 300.0
+    activate: bool = False
+    gains: Any = None
+    seed: int = 0
+    supervisor: Any = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class StateBlock:
+    """The loop's state in shared memory, written under a sequence lock.
+
+    Layout (float64): ``seq``, ``estop``, ``t``, ``lifecycle``, ``mode``, ``status``,
+    ``violation`` (code of the last violation check, -1 none), ``overruns``,
+    ``missed``, ``lateness_us``, ``compute_us``, ``cycles``, ``traj_slot``, ``progress``,
+    ``margin``, then ``pose`` (6), ``rate`` (6), ``reference`` (6), ``lambda1`` (6),
+    ``true_pose`` (6; NaN unless simulated), ``tensions`` (m), ``lengths`` (m),
+    ``torques`` (m).
+    """
+
+    SCALARS = (
+        "seq", "estop", "t", "lifecycle", "mode", "status", "violation", "overruns", "missed",
+        "lateness_us", "compute_us", "cycles", "traj_slot", "progress", "margin",
+    )  # fmt: skip
+    SIX = ("pose", "rate", "reference", "lambda1", "true_pose")
+    AXES = ("tensions", "lengths", "torques")
+
+    def __init__(self, m: int, name: str | None = None) -> None:
+        self.m = m
+        self.slices: dict[str, slice | int] = {}
+        k = 0
+        for s in self.SCALARS:
+            self.slices[s] = k
+            k += 1
+        for s in self.SIX:
+            self.slices[s] = slice(k, k + 6)
+            k += 6
+        for s in self.AXES:
+            self.slices[s] = slice(k, k + m)
+            k += m
+        self.size = k
+        create = name is None
+        self.shm = SharedMemory(name=name, create=create, size=8 * k)
+        self.array = np.ndarray((k,), dtype=np.float64, buffer=self.shm.buf)
+        if create:
+            self.array[:] = np.nan
+            self.array[0] = 0.0
+            self.array[1] = 0.0
+
+    @property
+    def name(self) -> str:
+        """Name of the shared-memory segment (to attach from another process)."""
+        return self.shm.name
+
+    def begin(self) -> None:
+        """Writer: mark the block as being written (odd sequence)."""
+        self.array[0] += 1.0
+
+    def end(self) -> None:
+        """Writer: mark the block as consistent (even sequence)."""
+        self.array[0] += 1.0
+
+    def snapshot(self, retries: int = 100) -> dict[str, Any] | None:
+        """Reader: a consistent copy as a dict, or ``None`` if the writer kept it busy."""
+        a = self.array
+        for _ in range(retries):
+            s1 = a[0]
+            if s1 % 2:
+                time.sleep(0)
+                continue
+            copy = a.copy()
+            if a[0] == s1:
+                return {
+                    k: (float(copy[v]) if isinstance(v, int) else copy[v].copy())
+                    for k, v in self.slices.items()
+                }
+        return None
+
+    def set_estop(self) -> None:
+        """Request the e-stop (read by the loop every cycle)."""
+        self.array[1] = 1.0
+
+    def clear_estop(self) -> None:
+        """Withdraw the e-stop request (the loop stays in fault until reset)."""
+        self.array[1] = 0.0
+
+    def close(self, unlink: bool = False) -> None:
+        """Detach (and remove the segment when ``unlink``)."""
+        del self.array
+        self.shm.close()
+        if unlink:
+            try:
+                self.shm.unlink()
+            except FileNotFoundError:
+                pass
+
+
+STATUS_CODES = {"ok": 0, "fk_not_converged": 1, "tension_infeasible": 2}
+_CHECKS = (
+    "estop",
+    "drive",
+    "nonfinite",
+    "estimator",
+    "tension",
+    "workspace",
+    "velocity",
+    "tracking",
+    "overrun",
+)
+VIOLATION_CODES = {n: k for k, n in enumerate(_CHECKS)}
+
+
+def _die_with_parent() -> None:
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL("libc.so.6", use_errno=True)
+            libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        except OSError:
+            pass
+
+
+def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection) -> None:
+    """Body of the loop process (see the module docstring)."""
+    _die_with_parent()
+    stop_requested = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop_requested.set())
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the service decides when to stop
+
+    from cdpr.config import robot_from_dict
+    from controllers.stack import Stack, StackGains, TrajectoryPoint
+    from drivers.factory import make_drive, simulated_plant
+    from server.supervisor import Action, Supervisor
+
+    robot: RobotConfig = robot_from_dict(cfg.robot, "loop config")
+    m = robot.m
+    block = StateBlock(m, shm_name)
+    # controlled time advances one control period per cycle; the rate only paces the
+    # cycles in wall time (equal for real drives; a simulated robot may run slower)
+    dt = float(robot.sample_times.control)
+
+    def emit(kind: str, **info: Any) -> None:
+        try:
+            events.send({"kind": kind, "t": float(k * dt), **info})
+        except (BrokenPipeError, OSError):
+            stop_requested.set()
+
+    k = 0
+    gains = cfg.gains or StackGains()
+    stack = Stack(robot, gains)
+    try:
+        drive = make_drive(robot, cfg.drive, seed=cfg.seed)
+    except Exception as exc:  # noqa: BLE001 - reported to the service, which shows it
+        emit("error", reason=f"drive: {exc}")
+        return
+    plant = None
+    try:
+        plant = simulated_plant(drive)
+    except Exception:  # noqa: BLE001 - real hardware: no simulated truth
+        plant = None
+    supervisor = Supervisor(robot, cfg.supervisor)
+    recorder = None
+    if cfg.record:
+        from cdpr.recording import RecordingWriter
+
+        recorder = RecordingWriter(
+            cfg.record, m, cfg.robot, cfg.rate_hz, channels=("pose", "ref", "tension_cmd", "status"),
+            control_mode=gains.output.value, notes="cdpr serve",
+        )  # fmt: skip
+        names = ("t", "mode_0", "setpoint_0", "feedforward_0", "length_0", "velocity_0", "torque_0",
+                 "pose_0", "ref_0", "tension_cmd_0", "status")  # fmt: skip
+        ci = {name: recorder.column_index(name) for name in names}
+        row = np.zeros(len(recorder.columns))
+
+    lifecycle = Lifecycle.CONFIGURED
+    drive.start()
+    meas = drive.read()
+    res = stack.fk.solve(meas.lengths)  # cold start from the box guess (2.16)
+    pose0 = (
+        res.pose
+        if res.converged
+        else np.r_[(np.asarray(robot.workspace.min) + robot.workspace.max) / 2, 0, 0, 0]
+    )
+    stack.reset(pose0)
+    hold_pose = pose0.copy()
+    traj: Any = None
+    traj_t0 = 0.0
+    traj_slot = -1.0
+    trajs: dict[int, Any] = {}
+    lifecycle = Lifecycle.INACTIVE
+    emit("lifecycle", state="inactive", reason="loop started, drives holding")
+    if cfg.activate:
+        drive.activate()
+        lifecycle = Lifecycle.ACTIVE
+        emit("lifecycle", state="active", reason="activated at start")
+
+    period = int(round(1e9 / cfg.rate_hz))
+    spin = int(cfg.spin_us * 1e3)
+    overruns = missed = 0
+    t_start = time.perf_counter_ns()
+    deadline = t_start + period
+    last_parent_check = 0
+    held_reason = ""
+    a = block.array
+    sl = block.slices
+    out = None
+
+    def go_fault(reason: str, check: str) -> None:
+        nonlocal lifecycle, traj
+        traj = None
+        if lifecycle == Lifecycle.ACTIVE:
+            drive.deactivate()
+        lifecycle = Lifecycle.FAULT
+        emit("fault", check=check, reason=reason, action="stop")
+
+    def handle(msg: tuple[Any, ...], t: float) -> None:
+        """One command from the service, at a cycle boundary."""
+        nonlocal traj, traj_t0, traj_slot, hold_pose, lifecycle
+        op = msg[0]
+        if op == "shutdown":
+            stop_requested.set()
+        elif op == "trajectory":
+            trajs[int(msg[1])] = msg[2]
+        elif op == "start":
+            slot = int(msg[1])
+            if lifecycle != Lifecycle.ACTIVE:
+                emit(
+                    "rejected",
+                    reason=f"cannot start trajectory {slot}: the loop is {lifecycle.name.lower()}",
+                )
+            elif slot not in trajs:
+                emit("rejected", reason=f"no trajectory in slot {slot}")
+            else:
+                traj, traj_t0, traj_slot = trajs[slot], t, float(slot)
+                emit("trajectory", state="started", slot=slot)
+        elif op == "stop":
+            if traj is not None:
+                p_now = out.pose if out is not None else hold_pose
+                hold_pose = np.asarray(p_now, dtype=float).copy()
+                traj = None
+                emit("trajectory", state="stopped", slot=int(traj_slot), reason="stop requested")
+        elif op == "gains":
+            stack.set_gains(msg[1])
+            emit("gains", reason="gains changed at the next cycle")
+        elif op == "output":
+            stack.set_gains(msg[1])
+            emit("mode", output=msg[1].output.value)
+        elif op == "lifecycle":
+            want = msg[1]
+            if want == "active" and lifecycle == Lifecycle.INACTIVE:
+                stack.reset(hold_pose if out is None else out.pose)
+                hold_pose = np.asarray(stack.fk.last if stack.fk.last is not None else hold_pose).copy()
+                drive.activate()
+                lifecycle = Lifecycle.ACTIVE
+                emit("lifecycle", state="active", reason="activated")
+            elif want == "inactive" and lifecycle == Lifecycle.ACTIVE:
+                traj = None
+                drive.deactivate()
+                lifecycle = Lifecycle.INACTIVE
+                emit("lifecycle", state="inactive", reason="deactivated")
+            elif want == "reset" and lifecycle == Lifecycle.FAULT:
+                if a[1] != 0.0:
+                    emit("rejected", reason="e-stop still requested: clear it first")
+                else:
+                    from drivers.base import Lifecycle as DriveLifecycle
+
+                    if drive.state is DriveLifecycle.FAULT and hasattr(drive, "reset_fault"):
+                        drive.reset_fault()
+                    supervisor.reset()
+                    lifecycle = Lifecycle.INACTIVE
+                    emit("lifecycle", state="inactive", reason="fault reset")
+
+    try:
+        while not stop_requested.is_set():
+            now = time.perf_counter_ns()
+            if deadline - now > spin:
+                time.sleep((deadline - now - spin) / 1e9)
+            while time.perf_counter_ns() < deadline:
+                pass
+            t0 = time.perf_counter_ns()
+            lateness = t0 - deadline
+            k += 1
+            t = k * dt
+            # --- commands, at the cycle boundary -------------------------------------
+            while cmd.poll():
+                try:
+                    msg = cmd.recv()
+                except (EOFError, OSError):
+                    stop_requested.set()
+                    break
+                try:
+                    handle(msg, t)
+                except Exception as exc:  # noqa: BLE001 - a bad command must not end the loop
+                    emit("rejected", reason=f"command {msg[0]!r} failed: {exc}")
+
+            # --- one cycle -----------------------------------------------------------
+            meas = drive.read()
+            if traj is not None:
+                tt = t - traj_t0
+                ref = traj.sample(tt)
+                progress = min(1.0, tt / traj.duration) if traj.duration > 0 else 1.0
+                if tt > traj.duration:
+                    hold_pose = np.asarray(traj.end_pose, dtype=float).copy()
+                    traj = None
+                    emit("trajectory", state="finished", slot=int(traj_slot))
+            else:
+                ref = TrajectoryPoint(hold_pose)
+                progress = 0.0
+            out = stack.update(meas, ref)
+            health = drive.health()
+            drive_ok = health.ok or lifecycle != Lifecycle.ACTIVE
+            estop = a[1] != 0.0
+            violation = None
+            if lifecycle == Lifecycle.ACTIVE or estop:
+                violation = supervisor.check(
+                    out.command, out.tensions, out.status, out.pose, out.z2, ref.pose, drive_ok,
+                    lateness > period, estop and lifecycle != Lifecycle.FAULT,
+                    "; ".join(health.events[-2:]),
+                )  # fmt: skip
+            if violation is not None and violation.action is Action.HOLD and lifecycle == Lifecycle.ACTIVE:
+                hold_pose = np.asarray(
+                    out.pose if np.all(np.isfinite(out.pose)) else hold_pose, dtype=float
+                ).copy()
+                if violation.reason != held_reason or traj is not None:
+                    emit("violation", check=violation.check, reason=violation.reason, action="hold")
+                held_reason = violation.reason
+                traj = None
+                out = stack.update(meas, TrajectoryPoint(hold_pose))  # the hold command, checked again
+                again = supervisor.check(
+                    out.command, out.tensions, out.status, out.pose, out.z2, hold_pose, drive_ok, False, False
+                )
+                if again is not None and again.action is Action.STOP:
+                    go_fault(again.reason, again.check)
+            elif violation is not None and violation.action is Action.STOP:
+                if lifecycle != Lifecycle.FAULT:
+                    go_fault(violation.reason, violation.check)
+            else:
+                held_reason = ""
+            if lifecycle == Lifecycle.ACTIVE:
+                drive.write(out.command)
+            # --- publish -------------------------------------------------------------
+            compute = time.perf_counter_ns() - t0
+            block.begin()
+            a[2] = t
+            a[3] = float(lifecycle)
+            a[4] = float(MODE_CODES[stack.gains.output.value])
+            a[5] = float(STATUS_CODES.get(out.status, 9))
+            a[6] = float(VIOLATION_CODES[violation.check]) if violation is not None else -1.0
+            a[7], a[8] = overruns, missed
+            a[9], a[10], a[11] = lateness / 1e3, compute / 1e3, k
+            a[12], a[13] = (traj_slot if traj is not None else -1.0), progress
+            a[14] = supervisor.last_margin
+            a[sl["pose"]] = out.pose
+            a[sl["rate"]] = out.z2
+            a[sl["reference"]] = ref.pose
+            a[sl["lambda1"]] = out.lambda1
+            if plant is not None:
+                a[sl["true_pose"]] = plant.state.pose
+            a[sl["tensions"]] = out.tensions
+            a[sl["lengths"]] = meas.lengths
+            a[sl["torques"]] = meas.torques
+            block.end()
+            if recorder is not None:
+                cmd_ = out.command
+                row[ci["t"]] = t
+                row[ci["mode_0"] : ci["mode_0"] + m] = [int(md) for md in cmd_.modes]
+                row[ci["setpoint_0"] : ci["setpoint_0"] + m] = cmd_.setpoints
+                row[ci["feedforward_0"] : ci["feedforward_0"] + m] = (
+                    0.0 if cmd_.feedforward is None else cmd_.feedforward
+                )
+                row[ci["length_0"] : ci["length_0"] + m] = meas.lengths
+                row[ci["velocity_0"] : ci["velocity_0"] + m] = meas.velocities
+                row[ci["torque_0"] : ci["torque_0"] + m] = meas.torques
+                row[ci["pose_0"] : ci["pose_0"] + 6] = out.pose
+                row[ci["ref_0"] : ci["ref_0"] + 6] = ref.pose
+                row[ci["tension_cmd_0"] : ci["tension_cmd_0"] + m] = out.tensions
+                row[ci["status"]] = STATUS_CODES.get(out.status, 9)
+                recorder.append(row)
+            # --- schedule ------------------------------------------------------------
+            end = time.perf_counter_ns()
+            deadline += period
+            if end > deadline:
+                overruns += 1
+                behind = (end - deadline) // period
+                if behind > 0:
+                    missed += int(behind)
+                    deadline += int(behind) * period
+            if k - last_parent_check >= 100:
+                last_parent_check = k
+                parent = mp.parent_process()
+                if parent is not None and not parent.is_alive():
+                    break
+    finally:
+        try:
+            drive.stop()
+        finally:
+            if recorder is not None:
+                recorder.close()
+            block.begin()
+            a[3] = float(Lifecycle.STOPPED)
+            block.end()
+            emit("lifecycle", state="stopped", reason="loop ended")
+            block.close()
+
+
+class LoopProcess:
+    """Start, command and stop the loop process (the service side of the channel)."""
+
+    def __init__(self, cfg: LoopConfig) -> None:
+        from cdpr.config import robot_from_dict
+
+        self.cfg = cfg
+        self.robot = robot_from_dict(cfg.robot, "loop config")
+        self.block = StateBlock(self.robot.m)
+        ctx = mp.get_context("spawn")
+        self._cmd_r, self._cmd_w = ctx.Pipe(duplex=False)
+        self._ev_r, self._ev_w = ctx.Pipe(duplex=False)
+        self._lock = threading.Lock()
+        self._pending_events: list[dict[str, Any]] = []
+        self.process = ctx.Process(
+            target=_run, args=(cfg, self.block.name, self._cmd_r, self._ev_w), name="cdpr-loop", daemon=True
+        )
+
+    def start(self, timeout: float = 60.0) -> None:
+        """Start the process and wait until it publishes its first cycle."""
+        self.process.start()
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            s = self.block.snapshot()
+            if s is not None and math.isfinite(s["cycles"]) and s["cycles"] >= 1:
+                return
+            if not self.process.is_alive():
+                break
+            if self._ev_r.poll(0.05):
+                ev = self._ev_r.recv()
+                self._pending_events.append(ev)
+                if ev.get("kind") == "error":
+                    raise RuntimeError(f"the loop could not start: {ev.get('reason')}")
+        raise RuntimeError(
+            f"the loop process did not start within {timeout} s (exit code {self.process.exitcode})"
+        )
+
+    def send(self, *msg: Any) -> None:
+        """Queue a command for the next cycle boundary."""
+        with self._lock:
+            self._cmd_w.send(msg)
+
+    def estop(self) -> None:
+        """Set the e-stop flag (seen by the loop in its next cycle)."""
+        self.block.set_estop()
+
+    def events(self, timeout: float = 0.0) -> list[dict[str, Any]]:
+        """Events that arrived (waits up to ``timeout`` s for the first)."""
+        out, self._pending_events = list(self._pending_events), []
+        if self._ev_r.poll(timeout):
+            while self._ev_r.poll():
+                try:
+                    out.append(self._ev_r.recv())
+                except (EOFError, OSError):
+                    break
+        return out
+
+    def snapshot(self) -> dict[str, Any] | None:
+        """The latest consistent state (see :class:`StateBlock`)."""
+        return self.block.snapshot()
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """Ask the loop to end (drives stopped, recording closed) and wait for it."""
+        if self.process.is_alive():
+            try:
+                self.send("shutdown")
+            except (BrokenPipeError, OSError):
+                pass
+            self.process.join(timeout)
+            if self.process.is_alive():
+                self.process.terminate()
+                self.process.join(timeout)
+        self.block.close(unlink=True)
+
+
+def pose_error(reference: FloatArray, pose: FloatArray) -> tuple[float, float]:
+    """Position (m) and orientation (rad) distance between two poses."""
+    dp = float(np.linalg.norm(np.asarray(reference[:3]) - np.asarray(pose[:3])))
+    R = rpy_to_matrix(np.asarray(reference[3:])).T @ rpy_to_matrix(np.asarray(pose[3:]))
+    ang = float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+    return dp, ang

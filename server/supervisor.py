@@ -1,0 +1,207 @@
+"""The safety supervisor: checks every command before it is written, decides the safe state.
+
+Checks, in this order, each cycle (the first violation wins and names itself):
+
+=====================  ==============================================  =========
+check                  violated when                                   action
+=====================  ==============================================  =========
+``estop``              an e-stop was requested (REST, zenoh, console)  ``stop``
+``drive``              the drive reports ``health.ok = False``          ``stop``
+``nonfinite``          a set-point, feed-forward or tension is NaN/inf  ``stop``
+``estimator``          the stack could not estimate the pose (FK did    ``stop``
+                       not converge) for ``estimator_cycles`` cycles
+``tension``            a commanded tension leaves [f_min, f_max], or    ``hold``
+                       no feasible distribution exists
+``workspace``          the pose leaves the workspace box, or the        ``hold``
+                       capacity margin of the gravity wrench (checked
+                       every ``margin_every`` cycles) is <= 0
+``velocity``           the estimated speed exceeds the limit            ``hold``
+``tracking``           the pose is further than ``max_tracking_error``  ``hold``
+                       from the reference
+``overrun``            ``overrun_burst`` deadline overruns within the   ``hold``
+                       last 1000 cycles
+=====================  ==============================================  =========
+
+Safe states:
+
+``hold``
+    the trajectory is dropped and the stack holds the present pose (the last good pose
+    estimate) with tensions from the distribution, inside [f_min, f_max]: the platform
+    stays where it is, under control.  Used when the controller and the drives are
+    healthy and the *motion* is the problem.
+``stop``
+    a controlled stop: the command is not written; the drives are deactivated, which on
+    the simulated drive (and a CiA 402 drive's quick stop) holds the axes at their
+    present lengths with the holding torques.  Used when the controller's own inputs or
+    outputs cannot be trusted (drive fault, no pose, NaN) or on e-stop.
+
+A ``hold`` whose own command violates a check escalates to ``stop``.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from cdpr.config import RobotConfig
+from cdpr.kinematics import structure_matrix
+from cdpr.signals import Command
+from cdpr.types import FloatArray
+from cdpr.workspace import capacity_margin, gravity_wrench_set
+
+__all__ = ["Action", "Violation", "SupervisorLimits", "Supervisor"]
+
+
+class Action(enum.Enum):
+    """What the loop does about a violation."""
+
+    HOLD = "hold"
+    STOP = "stop"
+
+
+@dataclass(frozen=True)
+class Violation:
+    """A failed check: ``check`` (its name in the table), ``action`` and the reason in words."""
+
+    check: str
+    action: Action
+    reason: str
+
+
+@dataclass(frozen=True)
+class SupervisorLimits:
+    """Thresholds of the checks (SI units).
+
+    ``max_speed`` m/s and ``max_rate`` rad/s of the estimated platform motion;
+    ``max_tracking_error`` m; ``estimator_cycles`` consecutive cycles without a pose;
+    ``overrun_burst`` overruns within the last 1000 cycles; ``margin_every`` cycles
+    between two capacity-margin checks (123 us each on the MiCaRoSi).
+    """
+
+    max_speed: float = 1.0
+    max_rate: float = 2.0
+    max_tracking_error: float = 0.05
+    estimator_cycles: int = 3
+    overrun_burst: int = 20
+    margin_every: int = 10
+
+    def __post_init__(self) -> None:
+        for name in ("max_speed", "max_rate", "max_tracking_error"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be > 0, got {v}")
+        for name in ("estimator_cycles", "overrun_burst", "margin_every"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name}: must be >= 1")
+
+
+class Supervisor:
+    """Checks one cycle's command; see the module docstring."""
+
+    def __init__(self, robot: RobotConfig, limits: SupervisorLimits | None = None) -> None:
+        self.robot = robot
+        self.limits = limits or SupervisorLimits()
+        self._lo = np.asarray(robot.workspace.min, dtype=float)
+        self._hi = np.asarray(robot.workspace.max, dtype=float)
+        self._wset = gravity_wrench_set(robot)
+        self._cycle = 0
+        self._no_pose = 0
+        self._overruns: deque[int] = deque()
+        self.last_margin = math.inf
+
+    def reset(self) -> None:
+        """Forget the counters (after a fault reset)."""
+        self._no_pose = 0
+        self._overruns.clear()
+
+    def check(
+        self,
+        command: Command,
+        tensions: FloatArray,
+        status: str,
+        pose: FloatArray,
+        rate: FloatArray,
+        reference: FloatArray,
+        drive_ok: bool,
+        overrun: bool,
+        estop: bool,
+        drive_reason: str = "",
+    ) -> Violation | None:
+        """The first violated check of this cycle, or ``None``.
+
+        ``pose``/``rate`` are the stack's estimate (m, rad; m/s, rad/s Euler rates),
+        ``reference`` the reference pose, ``status`` the stack's status.
+        """
+        self._cycle += 1
+        lim = self.limits
+        if overrun:
+            self._overruns.append(self._cycle)
+        while self._overruns and self._overruns[0] <= self._cycle - 1000:
+            self._overruns.popleft()
+        if estop:
+            return Violation("estop", Action.STOP, "e-stop requested")
+        if not drive_ok:
+            return Violation("drive", Action.STOP, f"drive fault: {drive_reason or 'health not ok'}")
+        # a finite sum means finite entries (one reduction instead of an element-wise test)
+        total = float(np.sum(command.setpoints)) + float(np.sum(tensions))
+        if command.feedforward is not None:
+            total += float(np.sum(command.feedforward))
+        if not math.isfinite(total):
+            return Violation("nonfinite", Action.STOP, "non-finite value in the command or the tensions")
+        if status == "fk_not_converged" or not math.isfinite(float(np.sum(pose))):
+            self._no_pose += 1
+            if self._no_pose >= lim.estimator_cycles:
+                return Violation(
+                    "estimator", Action.STOP,
+                    f"no pose estimate for {self._no_pose} cycles (forward kinematics did not converge)",
+                )  # fmt: skip
+            return None  # the stack holds its last tensions meanwhile
+        self._no_pose = 0
+        f_lo, f_hi = self.robot.tension.min, self.robot.tension.max
+        if status == "tension_infeasible":
+            return Violation("tension", Action.HOLD, "no tension distribution inside the limits exists")
+        if float(tensions.min()) < f_lo - 1e-6 or float(tensions.max()) > f_hi + 1e-6:
+            k = int(np.argmax(np.maximum(f_lo - tensions, tensions - f_hi)))
+            return Violation(
+                "tension",
+                Action.HOLD,
+                f"cable {k + 1} tension {tensions[k]:.1f} N outside [{f_lo}, {f_hi}] N",
+            )
+        r = pose[:3]
+        lo, hi = self._lo, self._hi
+        if not all(lo[j] <= r[j] <= hi[j] for j in range(3)):
+            return Violation(
+                "workspace", Action.HOLD, f"position {np.round(r, 3).tolist()} m outside the box"
+            )
+        if self._cycle % lim.margin_every == 0:
+            A = structure_matrix(pose, self.robot)
+            self.last_margin = float(capacity_margin(A, self._wset, f_lo, f_hi))
+            if not self.last_margin > 0:
+                return Violation(
+                    "workspace", Action.HOLD,
+                    f"capacity margin {self.last_margin:.2f} N at {np.round(pose, 3).tolist()}: "
+                    "outside the wrench-feasible workspace",
+                )  # fmt: skip
+        speed = math.sqrt(float(rate[0]) ** 2 + float(rate[1]) ** 2 + float(rate[2]) ** 2)
+        if speed > lim.max_speed:
+            return Violation("velocity", Action.HOLD, f"speed {speed:.3f} m/s above {lim.max_speed} m/s")
+        wrate = max(abs(float(rate[3])), abs(float(rate[4])), abs(float(rate[5])))
+        if wrate > lim.max_rate:
+            return Violation(
+                "velocity", Action.HOLD, f"angular rate {wrate:.3f} rad/s above {lim.max_rate} rad/s"
+            )
+        err = math.sqrt(sum((float(reference[j]) - float(r[j])) ** 2 for j in range(3)))
+        if err > lim.max_tracking_error:
+            return Violation(
+                "tracking", Action.HOLD,
+                f"tracking error {err * 1e3:.1f} mm above {lim.max_tracking_error * 1e3:.0f} mm",
+            )  # fmt: skip
+        if len(self._overruns) >= lim.overrun_burst:
+            n = len(self._overruns)
+            self._overruns.clear()
+            return Violation("overrun", Action.HOLD, f"{n} deadline overruns within 1000 cycles")
+        return None

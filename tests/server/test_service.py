@@ -1,0 +1,258 @@
+"""The service through real sockets: uvicorn on 127.0.0.1, zenoh over TCP loopback, the
+loop in its own process on the simulated MiCaRoSi."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from cdpr.config import load_robot
+from cdpr.recording import read_recording
+from cdpr.telemetry import decode
+from server.api import create_app
+from server.bus import BusConfig
+from server.loop import Lifecycle
+from server.serve import bind
+from server.service import Service, ServiceConfig, load_or_create_token
+
+ROBOT = load_robot("micarosi")
+RATE = 500.0  # Hz of wall pacing: slack for a loaded 2-core test machine (sim time is 1 ms/cycle)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Running:
+    def __init__(self, svc: Service, url: str, token: str, zport: int) -> None:
+        self.svc, self.url, self.token, self.zport = svc, url, token, zport
+        self.client = httpx.Client(base_url=url, timeout=10.0)
+        self.auth = {"Authorization": f"Bearer {token}"}
+
+    def state(self) -> dict:
+        r = self.client.get("/state")
+        assert r.status_code == 200, r.text
+        return r.json()
+
+    def wait(self, pred, timeout: float = 20.0) -> dict:
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            s = self.state()
+            if pred(s):
+                return s
+            time.sleep(0.02)
+        raise AssertionError(f"condition not reached in {timeout} s; last state {s}")
+
+
+@pytest.fixture(scope="module")
+def running(tmp_path_factory) -> Iterator[Running]:
+    tmp = tmp_path_factory.mktemp("svc")
+    token, _ = load_or_create_token(tmp / "token")
+    zport = _free_port()
+    svc = Service(
+        ROBOT,
+        ServiceConfig(
+            rate_hz=RATE,
+            state_hz=50.0,
+            record_dir=str(tmp / "rec"),
+            bus=BusConfig(listen=(f"tcp/127.0.0.1:{zport}",)),
+        ),  # fmt: skip
+    )
+    svc.start()
+    import uvicorn
+
+    sock = bind("127.0.0.1", 0)
+    port = sock.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(create_app(svc, token), log_level="warning", lifespan="off"))
+    th = threading.Thread(target=lambda: server.run(sockets=[sock]), daemon=True)
+    th.start()
+    r = Running(svc, f"http://127.0.0.1:{port}", token, zport)
+    r.wait(lambda s: s["lifecycle"] == "active")
+    yield r
+    server.should_exit = True
+    th.join(10)
+    sock.close()
+    svc.close()
+    # the port is free after shutdown
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(("127.0.0.1", port))
+
+
+def _waypoints(start: list[float], dx: float, duration: float) -> dict:
+    end = list(start)
+    end[0] += dx
+    return {"kind": "waypoints", "times": [0.0, duration], "poses": [start, end], "name": "step-x"}
+
+
+def test_state_and_robot_over_rest(running: Running) -> None:
+    s = running.state()
+    assert s["v"] == 1 and s["robot"] == "micarosi" and s["lifecycle"] == "active"
+    assert all(math.isfinite(v) for v in s["pose"])
+    f = np.array(s["tensions"])
+    assert f.min() >= ROBOT.tension.min - 1e-6 and f.max() <= ROBOT.tension.max + 1e-6
+    rob = running.client.get("/robot").json()
+    assert rob["name"] == "micarosi" and len(rob["anchors"]) == 8
+
+
+def test_mutating_endpoints_need_the_token(running: Running) -> None:
+    c = running.client
+    body = _waypoints(running.state()["pose"], 0.01, 1.0)
+    assert c.post("/trajectories", json=body).status_code == 401
+    assert c.post("/trajectories", json=body, headers={"Authorization": "Bearer wrong"}).status_code == 401
+    assert c.put("/mode", json={"output": "torque"}).status_code == 401
+    assert c.post("/stop").status_code == 401
+    g = c.get("/gains").json()
+    assert c.put("/gains", json=g).status_code == 401
+    assert c.put("/gains", json=g, headers=running.auth).status_code == 200
+
+
+@pytest.mark.parametrize(
+    "change, reason",
+    [
+        (lambda b: b["poses"][1].__setitem__(0, 3.0), "workspace"),
+        (lambda b: b.__setitem__("times", [0.0, 0.0]), "time"),
+        (
+            lambda b: (
+                b["poses"][1].__setitem__(0, b["poses"][1][0] + 0.4) or b.__setitem__("times", [0.0, 0.05])
+            ),
+            "velocity",
+        ),
+        (lambda b: b.__setitem__("extra", 1), "extra"),
+        (lambda b: b["times"].__setitem__(1, "2.0"), "float"),
+    ],
+)
+def test_invalid_trajectories_get_422_and_nothing_moves(running: Running, change, reason) -> None:
+    before = running.state()["pose"]
+    body = _waypoints(before, 0.02, 2.0)
+    change(body)
+    r = running.client.post("/trajectories", json=body, headers=running.auth)
+    assert r.status_code == 422, r.text
+    assert reason in r.text.lower() or reason == "float"
+    time.sleep(0.1)
+    after = running.state()["pose"]
+    assert np.abs(np.array(after[:3]) - np.array(before[:3])).max() < 1e-3
+
+
+def test_nan_in_a_trajectory_is_refused(running: Running) -> None:
+    body = _waypoints(running.state()["pose"], 0.02, 2.0)
+    raw = json.dumps(body).replace(str(body["poses"][1][1]), "NaN", 1)
+    r = running.client.post("/trajectories", content=raw,
+                            headers={**running.auth, "Content-Type": "application/json"})  # fmt: skip
+    assert r.status_code == 422, r.text
+
+
+def test_posted_trajectory_moves_the_platform(running: Running) -> None:
+    start = running.state()["pose"]
+    r = running.client.post("/trajectories", json=_waypoints(start, 0.05, 2.0), headers=running.auth)
+    assert r.status_code == 201, r.text
+    tid = r.json()["id"]
+    assert running.client.post(f"/trajectories/{tid}/start").status_code == 401
+    r = running.client.post(f"/trajectories/{tid}/start", headers=running.auth)
+    assert r.status_code == 202, r.text
+    running.wait(lambda s: s["trajectory"] == str(tid))
+    errs = []
+    s = running.state()
+    while s["trajectory"] == str(tid):
+        errs.append(s["pos_error"])
+        time.sleep(0.02)
+        s = running.state()
+    s = running.wait(lambda s: abs(s["pose"][0] - (start[0] + 0.05)) < 1e-3, timeout=10)
+    assert max(errs) < 2e-3  # the control stack's bound along a smooth move (m)
+    evs = running.client.get("/events").json()
+    kinds = [(e["kind"], e.get("state")) for e in evs]
+    assert ("trajectory", "started") in kinds and ("trajectory", "finished") in kinds
+
+
+def test_zenoh_subscriber_receives_state_at_the_configured_rate(running: Running) -> None:
+    import zenoh
+
+    c = zenoh.Config()
+    c.insert_json5("mode", '"peer"')
+    c.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{running.zport}"]))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    got: list[bytes] = []
+    with zenoh.open(c) as z:
+        sub = z.declare_subscriber("cdpr/micarosi/state", lambda smp: got.append(smp.payload.to_bytes()))
+        time.sleep(0.7)
+        got.clear()
+        time.sleep(2.0)
+        n = len(got)
+        replies = list(z.get("cdpr/micarosi/config"))
+        sub.undeclare()
+    assert 0.6 * 2.0 * 50 <= n <= 1.2 * 2.0 * 50, n  # 50 Hz configured
+    msgs = [decode(p) for p in got]
+    assert all(m.robot == "micarosi" for m in msgs)
+    seqs = [m.seq for m in msgs]
+    assert seqs == sorted(seqs)
+    assert json.loads(replies[0].ok.payload.to_bytes())["name"] == "micarosi"
+
+
+def test_estop_takes_effect_within_two_cycles(running: Running) -> None:
+    svc = running.svc
+    s0 = svc.snapshot()
+    assert s0 is not None and Lifecycle(int(s0["lifecycle"])) == Lifecycle.ACTIVE
+    c0 = s0["cycles"]
+    svc.estop()
+    t_end = time.monotonic() + 5
+    s = svc.snapshot()
+    while Lifecycle(int(s["lifecycle"])) != Lifecycle.FAULT and time.monotonic() < t_end:
+        s = svc.snapshot()
+    assert Lifecycle(int(s["lifecycle"])) == Lifecycle.FAULT
+    assert s["cycles"] - c0 <= 2 + 1, (c0, s["cycles"])  # +1: c0 was read before the flag
+    # a trajectory cannot start in fault; reset brings it back to inactive, then active
+    r = running.client.put("/mode", json={"lifecycle": "reset"}, headers=running.auth)
+    assert r.status_code == 202
+    running.wait(lambda st: st["lifecycle"] == "inactive")
+    running.client.put("/mode", json={"lifecycle": "active"}, headers=running.auth)
+    running.wait(lambda st: st["lifecycle"] == "active")
+    evs = running.client.get("/events").json()
+    assert any(e["kind"] == "fault" and e.get("check") == "estop" for e in evs)
+
+
+def test_serve_killed_with_sigkill_leaves_a_readable_recording(tmp_path: Path) -> None:
+    env = {**os.environ, "CDPR_STATE_DIR": str(tmp_path / "state")}
+    port = _free_port()
+    cmd = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--no-zenoh", "--record",
+           "--record-dir", str(tmp_path / "rec"), "--rate", str(RATE)]  # fmt: skip
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                         cwd=Path(__file__).resolve().parents[2])  # fmt: skip
+    lines = []
+    try:
+        t_end = time.monotonic() + 90
+        while time.monotonic() < t_end:
+            line = p.stdout.readline()
+            lines.append(line)
+            if line.startswith("Recording:"):
+                break
+        assert any(ln.startswith("REST: ") for ln in lines), lines
+        assert any(ln.startswith("Token: ") for ln in lines), lines
+        time.sleep(3.0)
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    time.sleep(1.0)  # the loop process dies with its parent
+    rec_dirs = list((tmp_path / "rec").glob("*.cdpr"))
+    assert len(rec_dirs) == 1
+    rec = read_recording(rec_dirs[0])
+    assert len(rec) > 0.5 * RATE  # at least about a second of cycles survived
+    t = rec.t
+    assert np.all(np.diff(t) > 0)
+    assert np.all(np.isfinite(rec.axis("length")))
