@@ -168,6 +168,9 @@ class StackOutput:
     wrench : (6,) commanded cable wrench (N, N m)
     tensions : (m,) commanded tensions (N)
     sigma, lambda1 : (6,) sliding variable and adapted gain of the ASTSMC
+    residual : RMS length residual of the forward kinematics, m (NaN with an estimator):
+        how far the measured lengths are from any rigid pose -- a frozen, slipped or
+        broken encoder shows here first
     """
 
     command: Command
@@ -179,6 +182,7 @@ class StackOutput:
     tensions: FloatArray
     sigma: FloatArray
     lambda1: FloatArray
+    residual: float = math.nan
 
 
 class Stack:
@@ -208,7 +212,9 @@ class Stack:
         self._gains = gains or StackGains(astsmc=ASTSMCGains(sample_time=self.dt))
         self._pending: StackGains | None = None
         self._lock = threading.Lock()
-        self.fk = ForwardKinematics(robot, residual_tol=self._gains.fk_residual_tol)
+        # at most 10 iterations: a consistent warm-started solve needs 2-3; more means the
+        # lengths are inconsistent (a frozen or slipped encoder) and the cycle must not stall
+        self.fk = ForwardKinematics(robot, residual_tol=self._gains.fk_residual_tol, max_iter=10)
         self.kin = SimplifiedKinematics(robot)
         self.rho = np.array(
             [d.radius / mo.gear_ratio for d, mo in zip(robot.drum_list, robot.motor_list, strict=True)]
@@ -321,11 +327,13 @@ class Stack:
             if not se.healthy:
                 return self._hold(f"estimator_{se.status}", se.pose)
             pose, z1, z2 = se.pose, se.pose, se.rate
+            residual = math.nan
         else:
             res = self.fk.solve(lengths)
             if not res.converged:
                 return self._hold("fk_not_converged", res.pose)
             pose = res.pose
+            residual = res.residual
             if not self._started:
                 self.diff.reset(pose)
                 self._started = True
@@ -348,7 +356,9 @@ class Stack:
         f, ok = self.td(-J.T, wrench)
         if not ok:
             hold = self._hold("tension_infeasible", pose)
-            return StackOutput(hold.command, hold.status, pose, z1, z2, wrench, hold.tensions, sigma, lam1)
+            return StackOutput(
+                hold.command, hold.status, pose, z1, z2, wrench, hold.tensions, sigma, lam1, residual
+            )
         self._last_f = f
         if g.stretch_compensation:
             self._f_lp += (self.dt / (g.stretch_filter + self.dt)) * (f - self._f_lp)
@@ -373,7 +383,7 @@ class Stack:
                 - tension_length_offset(self.home_tensions, l_des, ea)
             )
             cmd = Command.uniform(AxisMode.POSITION, virt, tau)
-        return StackOutput(cmd, "ok", pose, z1, z2, wrench, f, sigma, lam1)
+        return StackOutput(cmd, "ok", pose, z1, z2, wrench, f, sigma, lam1, residual)
 
     def _hold(self, status: str, pose: FloatArray) -> StackOutput:
         f = self._last_f if self._last_f is not None else np.full(self.robot.m, self.robot.tension.min)

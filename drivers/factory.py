@@ -34,9 +34,11 @@ __all__ = ["DriveKind", "DriveSpec", "make_drive", "simulated_plant"]
 
 DriveKind = Literal["sim", "canopen"]
 _KINDS: tuple[str, ...] = get_args(DriveKind)
-#: timeouts of a CANopen drive in front of simulated nodes, s (see make_drive)
-SIM_RESPONSE_TIMEOUT = 0.5
-SIM_HEARTBEAT_TIMEOUT = 1.0
+#: timeouts of a CANopen drive in front of simulated nodes, s (see make_drive): the nodes
+#: share the interpreter with the master and the plant, so on a loaded 2-core machine an
+#: SDO answer took more than 0.5 s (measured: a CI failure); 2 s costs nothing in simulation
+SIM_RESPONSE_TIMEOUT = 2.0
+SIM_HEARTBEAT_TIMEOUT = 2.0
 
 
 @dataclass(frozen=True)
@@ -114,7 +116,7 @@ def make_drive(
         (:class:`~drivers.cia402_node.VirtualRobot`)
     network_options : further :class:`~drivers.canopen_drive.NetworkConfig` fields
         (``heartbeat_timeout=0.2``, ``sync="periodic"`` ...).  With simulated nodes the
-        defaults of the response and heartbeat timeouts are 0.5 s and 1 s unless the
+        defaults of the response and heartbeat timeouts are 2 s unless the
         robot file or these options set them: the simulation is not real-time (a
         period of the plant may take longer than the period it simulates)
 

@@ -74,6 +74,23 @@ class ModeModel(_Strict):
     output: Literal["torque", "position"] | None = None
 
 
+class FaultModel(_Strict):
+    """A fault for the simulated robot (HIL tests): a drive fault (``stale``, ``dropped``,
+    ``frozen_encoder``, ``encoder_spike``, ``slack_cable``, ``broken_cable``,
+    ``torque_saturation``; see :class:`drivers.simulated.Fault`) or a service fault
+    (``estimator_nan``: the pose estimate is NaN; ``overrun``: cycles take ``magnitude``
+    periods)."""
+
+    kind: Literal[
+        "stale", "dropped", "frozen_encoder", "encoder_spike", "slack_cable", "broken_cable",
+        "torque_saturation", "estimator_nan", "overrun",
+    ]  # fmt: skip
+    axis: int | None = Field(default=None, ge=0, le=63)
+    delay: float = Field(default=0.0, ge=0, le=3600, description="s from the next cycle")
+    duration: float | None = Field(default=None, gt=0, le=3600, description="s; None: for ever")
+    magnitude: float = Field(default=0.0, ge=-10, le=1e4)
+
+
 class TrajectoryInfo(BaseModel):
     """A stored trajectory."""
 
@@ -181,6 +198,17 @@ def create_app(service: Service, token: str) -> FastAPI:
         ``PUT /mode {"lifecycle": "reset"}``.  No token needed."""
         service.estop()
         return Accepted(detail="e-stop: drives deactivated in the next cycle")
+
+    @app.post("/sim/faults", status_code=202, response_model=Accepted, dependencies=[Auth],
+              responses=_resp(401, 422))  # fmt: skip
+    def post_fault(fault: FaultModel) -> Accepted:
+        """Inject a fault into the simulated robot (refused, as an event, on real drives)."""
+        if fault.kind not in ("dropped", "estimator_nan", "overrun") and fault.axis is None:
+            raise HTTPException(422, f"fault {fault.kind} needs an axis")
+        if fault.axis is not None and fault.axis >= service.robot.m:
+            raise HTTPException(422, f"axis must be < {service.robot.m}")
+        service.inject_fault(fault.model_dump())
+        return Accepted(detail=f"{fault.kind} injected at the next cycle")
 
     @app.get("/gains", response_model=GainsModel)
     def get_gains() -> dict[str, Any]:

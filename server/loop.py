@@ -41,6 +41,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from dataclasses import replace as _replace
 from multiprocessing.connection import Connection
 from multiprocessing.shared_memory import SharedMemory
 from typing import Any
@@ -265,12 +266,21 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection) ->
         if res.converged
         else np.r_[(np.asarray(robot.workspace.min) + robot.workspace.max) / 2, 0, 0, 0]
     )
+    # warm-up before the first deadline: the compiled kernels' first calls, the caches and
+    # the allocator settle here, not as overruns of the first real-time cycles
+    for _ in range(300):
+        w = stack.update(meas, TrajectoryPoint(pose0))
+        supervisor.check(w.command, w.tensions, w.status, w.pose, w.z2, pose0, True, False, False)
+    supervisor.reset()
     stack.reset(pose0)
     hold_pose = pose0.copy()
     traj: Any = None
     traj_t0 = 0.0
     traj_slot = -1.0
     trajs: dict[int, Any] = {}
+    # service-level faults for tests on the simulated robot: (kind, first cycle, last cycle, magnitude)
+    loop_faults: list[tuple[str, int, int, float]] = []
+    stale = 0
     lifecycle = Lifecycle.INACTIVE
     emit("lifecycle", state="inactive", reason="loop started, drives holding")
     if cfg.activate:
@@ -285,6 +295,7 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection) ->
     deadline = t_start + period
     last_parent_check = 0
     held_reason = ""
+    last_overrun = False
     a = block.array
     sl = block.slices
     out = None
@@ -329,6 +340,28 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection) ->
         elif op == "output":
             stack.set_gains(msg[1])
             emit("mode", output=msg[1].output.value)
+        elif op == "inject":
+            spec = dict(msg[1])
+            kind = str(spec["kind"])
+            delay, duration = float(spec.get("delay", 0.0)), spec.get("duration")
+            if plant is None:
+                emit("rejected", reason="fault injection needs the simulated robot")
+            elif kind in ("estimator_nan", "overrun"):
+                first = k + 1 + int(round(delay / dt))
+                last = first + max(1, int(round(float(duration or dt) / dt))) - 1
+                loop_faults.append((kind, first, last, float(spec.get("magnitude", 0.0))))
+                emit("inject", fault=kind, reason=f"{kind} from cycle {first} to {last}")
+            else:
+                from drivers.simulated import Fault, SimulatedDrive
+
+                if not isinstance(drive, SimulatedDrive):
+                    emit("rejected", reason=f"drive fault {kind!r} needs the simulated drive (--drive sim)")
+                else:
+                    f = Fault(kind, spec.get("axis"), start=drive.t + delay,  # type: ignore[arg-type]
+                              duration=None if duration is None else float(duration),
+                              magnitude=float(spec.get("magnitude", 0.0)))  # fmt: skip
+                    drive.inject(f)
+                    emit("inject", fault=kind, reason=f.describe())
         elif op == "lifecycle":
             want = msg[1]
             if want == "active" and lifecycle == Lifecycle.INACTIVE:
@@ -391,15 +424,28 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection) ->
                 ref = TrajectoryPoint(hold_pose)
                 progress = 0.0
             out = stack.update(meas, ref)
+            overrun_extra = 0.0
+            for kind, first, last, mag in loop_faults:
+                if first <= k <= last:
+                    if kind == "estimator_nan":
+                        out = _replace(out, pose=np.full(6, np.nan), z2=np.full(6, np.nan))
+                    else:
+                        overrun_extra = max(overrun_extra, mag if mag > 0 else 1.5)  # periods
+            if loop_faults and k > max(f[2] for f in loop_faults):
+                loop_faults.clear()
             health = drive.health()
-            drive_ok = health.ok or lifecycle != Lifecycle.ACTIVE
+            stale = 0 if meas.fresh.any() else stale + 1
+            drive_reason = "; ".join(health.events[-2:])
+            if stale >= 3:
+                drive_reason = f"no fresh measurement for {stale} cycles"
+            drive_ok = (health.ok and stale < 3) or lifecycle != Lifecycle.ACTIVE
             estop = a[1] != 0.0
             violation = None
             if lifecycle == Lifecycle.ACTIVE or estop:
                 violation = supervisor.check(
                     out.command, out.tensions, out.status, out.pose, out.z2, ref.pose, drive_ok,
-                    lateness > period, estop and lifecycle != Lifecycle.FAULT,
-                    "; ".join(health.events[-2:]),
+                    last_overrun, estop and lifecycle != Lifecycle.FAULT, drive_reason,
+                    out.residual if math.isfinite(out.residual) else 0.0,
                 )  # fmt: skip
             if violation is not None and violation.action is Action.HOLD and lifecycle == Lifecycle.ACTIVE:
                 hold_pose = np.asarray(
@@ -423,6 +469,10 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection) ->
             if lifecycle == Lifecycle.ACTIVE:
                 drive.write(out.command)
             # --- publish -------------------------------------------------------------
+            if overrun_extra > 0:  # injected: the cycle takes longer than its period
+                t_busy = time.perf_counter_ns() + int(overrun_extra * period)
+                while time.perf_counter_ns() < t_busy:
+                    pass
             compute = time.perf_counter_ns() - t0
             block.begin()
             a[2] = t
@@ -463,7 +513,8 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection) ->
             # --- schedule ------------------------------------------------------------
             end = time.perf_counter_ns()
             deadline += period
-            if end > deadline:
+            last_overrun = end > deadline
+            if last_overrun:
                 overruns += 1
                 behind = (end - deadline) // period
                 if behind > 0:

@@ -32,6 +32,7 @@ from cdpr.telemetry import StateMessage, encode
 from controllers.stack import OutputMode, StackGains
 from server.bus import Bus, BusConfig
 from server.loop import MODE_CODES, Lifecycle, LoopConfig, LoopProcess, pose_error
+from server.supervisor import SupervisorLimits
 
 __all__ = ["ServiceConfig", "Service", "load_or_create_token", "ServiceError"]
 
@@ -72,7 +73,8 @@ class ServiceConfig:
     ``rate_hz`` loop rate; ``drive`` ``sim``/``canopen`` or a DriveSpec; ``state_hz``
     zenoh/websocket state rate (<= ``rate_hz``); ``record_dir`` where runs are recorded
     (``None``: no recording); ``activate`` go active at start (default: with the
-    simulated drive only); ``bus`` zenoh settings or ``None`` for no zenoh.
+    simulated drive only); ``bus`` zenoh settings or ``None`` for no zenoh; ``supervisor``
+    the supervisor's thresholds (default :class:`~server.supervisor.SupervisorLimits`).
     """
 
     rate_hz: float = 1000.0
@@ -83,6 +85,7 @@ class ServiceConfig:
     bus: BusConfig | None = BusConfig()
     seed: int = 0
     spin_us: float = 300.0
+    supervisor: SupervisorLimits | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 10000.0):
@@ -122,7 +125,7 @@ class Service:
             LoopConfig(
                 robot=robot.model_dump(mode="json"), rate_hz=cfg.rate_hz, drive=cfg.drive,
                 record=None if self.recording is None else str(self.recording), spin_us=cfg.spin_us,
-                activate=activate, gains=self.gains, seed=cfg.seed,
+                activate=activate, gains=self.gains, seed=cfg.seed, supervisor=cfg.supervisor,
             )
         )  # fmt: skip
         self.bus: Bus | None = None
@@ -290,6 +293,13 @@ class Service:
             if lifecycle == "reset":
                 self.clear_estop()
             self.loop.send("lifecycle", lifecycle)
+
+    def inject_fault(self, spec: dict[str, Any]) -> None:
+        """Inject a fault into the simulated robot at the next cycle (HIL testing): a drive
+        fault of :class:`drivers.simulated.Fault` (``kind``, ``axis``, ``delay`` s from now,
+        ``duration`` s, ``magnitude``) or a service fault ``estimator_nan`` / ``overrun``
+        (``magnitude``: the cycle's length in periods)."""
+        self.loop.send("inject", dict(spec))
 
     def recordings(self) -> list[dict[str, Any]]:
         """Recordings in the record directory (name, size in bytes, modified time)."""

@@ -9,7 +9,9 @@ check                  violated when                                   action
 ``drive``              the drive reports ``health.ok = False``          ``stop``
 ``nonfinite``          a set-point, feed-forward or tension is NaN/inf  ``stop``
 ``estimator``          the stack could not estimate the pose (FK did    ``stop``
-                       not converge) for ``estimator_cycles`` cycles
+                       not converge) for ``estimator_cycles`` cycles,
+                       or the FK residual exceeds ``max_fk_residual``
+                       (inconsistent encoders: frozen, slipped, broken)
 ``tension``            a commanded tension leaves [f_min, f_max], or    ``hold``
                        no feasible distribution exists
 ``workspace``          the pose leaves the workspace box, or the        ``hold``
@@ -79,7 +81,10 @@ class SupervisorLimits:
     ``max_speed`` m/s and ``max_rate`` rad/s of the estimated platform motion;
     ``max_tracking_error`` m; ``estimator_cycles`` consecutive cycles without a pose;
     ``overrun_burst`` overruns within the last 1000 cycles; ``margin_every`` cycles
-    between two capacity-margin checks (123 us each on the MiCaRoSi).
+    between two capacity-margin checks (123 us each on the MiCaRoSi);
+    ``max_fk_residual`` m, the RMS length residual of the forward kinematics above which
+    the encoders count as inconsistent (rigid cables: ~1e-9 m; elastic cables without the
+    stack's stretch correction reach 0.1-0.5 mm, so raise it there).
     """
 
     max_speed: float = 1.0
@@ -88,9 +93,10 @@ class SupervisorLimits:
     estimator_cycles: int = 3
     overrun_burst: int = 20
     margin_every: int = 10
+    max_fk_residual: float = 5e-4
 
     def __post_init__(self) -> None:
-        for name in ("max_speed", "max_rate", "max_tracking_error"):
+        for name in ("max_speed", "max_rate", "max_tracking_error", "max_fk_residual"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be > 0, got {v}")
@@ -130,6 +136,7 @@ class Supervisor:
         overrun: bool,
         estop: bool,
         drive_reason: str = "",
+        residual: float = 0.0,
     ) -> Violation | None:
         """The first violated check of this cycle, or ``None``.
 
@@ -161,6 +168,13 @@ class Supervisor:
                 )  # fmt: skip
             return None  # the stack holds its last tensions meanwhile
         self._no_pose = 0
+        if residual > lim.max_fk_residual:
+            return Violation(
+                "estimator", Action.STOP,
+                f"forward-kinematics residual {residual * 1e3:.2f} mm above "
+                f"{lim.max_fk_residual * 1e3:.2f} mm: the encoder lengths are inconsistent "
+                "(frozen, slipped or broken cable/encoder)",
+            )  # fmt: skip
         f_lo, f_hi = self.robot.tension.min, self.robot.tension.max
         if status == "tension_infeasible":
             return Violation("tension", Action.HOLD, "no tension distribution inside the limits exists")

@@ -3,6 +3,7 @@ loop in its own process on the simulated MiCaRoSi."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -27,6 +28,7 @@ from server.bus import BusConfig
 from server.loop import Lifecycle
 from server.serve import bind
 from server.service import Service, ServiceConfig, load_or_create_token
+from server.supervisor import SupervisorLimits
 
 ROBOT = load_robot("micarosi")
 RATE = 500.0  # Hz of wall pacing: slack for a loaded 2-core test machine (sim time is 1 ms/cycle)
@@ -59,9 +61,8 @@ class Running:
         raise AssertionError(f"condition not reached in {timeout} s; last state {s}")
 
 
-@pytest.fixture(scope="module")
-def running(tmp_path_factory) -> Iterator[Running]:
-    tmp = tmp_path_factory.mktemp("svc")
+@contextlib.contextmanager
+def _service(tmp: Path) -> Iterator[Running]:
     token, _ = load_or_create_token(tmp / "token")
     zport = _free_port()
     svc = Service(
@@ -71,7 +72,9 @@ def running(tmp_path_factory) -> Iterator[Running]:
             state_hz=50.0,
             record_dir=str(tmp / "rec"),
             bus=BusConfig(listen=(f"tcp/127.0.0.1:{zport}",)),
-        ),  # fmt: skip
+            # a loaded 2-core test machine overruns now and then: only a real burst counts
+            supervisor=SupervisorLimits(overrun_burst=60),
+        ),
     )
     svc.start()
     import uvicorn
@@ -82,16 +85,31 @@ def running(tmp_path_factory) -> Iterator[Running]:
     th = threading.Thread(target=lambda: server.run(sockets=[sock]), daemon=True)
     th.start()
     r = Running(svc, f"http://127.0.0.1:{port}", token, zport)
-    r.wait(lambda s: s["lifecycle"] == "active")
-    yield r
-    server.should_exit = True
-    th.join(10)
-    sock.close()
-    svc.close()
+    try:
+        r.wait(lambda s: s["lifecycle"] == "active")
+        yield r
+    finally:
+        server.should_exit = True
+        th.join(10)
+        sock.close()
+        svc.close()
     # the port is free after shutdown
     with socket.socket() as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         s.bind(("127.0.0.1", port))
+
+
+@pytest.fixture(scope="module")
+def running(tmp_path_factory) -> Iterator[Running]:
+    with _service(tmp_path_factory.mktemp("svc")) as r:
+        yield r
+
+
+@pytest.fixture()
+def fresh(tmp_path) -> Iterator[Running]:
+    """A service of its own (a broken cable stays broken)."""
+    with _service(tmp_path) as r:
+        yield r
 
 
 def _waypoints(start: list[float], dx: float, duration: float) -> dict:
@@ -256,3 +274,45 @@ def test_serve_killed_with_sigkill_leaves_a_readable_recording(tmp_path: Path) -
     t = rec.t
     assert np.all(np.diff(t) > 0)
     assert np.all(np.isfinite(rec.axis("length")))
+
+
+@pytest.mark.parametrize(
+    "fault, expect",
+    [
+        ({"kind": "broken_cable", "axis": 3}, {"estimator", "drive", "tension", "tracking", "workspace"}),
+        ({"kind": "frozen_encoder", "axis": 2}, {"estimator", "tracking", "drive"}),
+        ({"kind": "dropped", "duration": 0.05}, {"drive"}),
+        ({"kind": "estimator_nan", "duration": 0.01}, {"nonfinite", "estimator"}),
+        ({"kind": "overrun", "duration": 0.3, "magnitude": 2.0}, {"overrun"}),
+    ],
+)
+def test_faults_end_in_the_documented_safe_state(fresh: Running, fault, expect) -> None:
+    running = fresh
+    c, auth = running.client, running.auth
+    start = running.state()["pose"]
+    since = max((e["seq"] for e in c.get("/events").json()), default=0)
+    if fault["kind"] == "frozen_encoder":  # a frozen encoder shows only while moving
+        tid = c.post("/trajectories", json=_waypoints(start, 0.04, 1.0), headers=auth).json()["id"]
+        c.post(f"/trajectories/{tid}/start", headers=auth)
+    r = c.post("/sim/faults", json=fault, headers=auth)
+    assert r.status_code == 202, r.text
+    t_end = time.monotonic() + 15
+    hit = []
+    tensions = []
+    while time.monotonic() < t_end and not hit:
+        tensions.append(running.state()["tensions"])
+        evs = c.get("/events", params={"since": since}).json()
+        hit = [e for e in evs if e["kind"] in ("fault", "violation")]
+        time.sleep(0.02)
+    assert hit, f"no violation after {fault}"
+    first = hit[0]
+    assert first["check"] in expect, first
+    assert first["reason"]
+    action = first["action"]
+    assert action == ("hold" if first["check"] in ("tension", "workspace", "velocity", "tracking", "overrun")
+                      else "stop")  # fmt: skip
+    f = np.array(tensions)
+    assert f.min() >= ROBOT.tension.min - 1e-6 and f.max() <= ROBOT.tension.max + 1e-6
+    time.sleep(0.3)
+    s = running.state()
+    assert s["lifecycle"] == ("fault" if action == "stop" else "active")
