@@ -16,6 +16,7 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import Depends, FastAPI, HTTPException, Query, WebSocket, WebSocketDisconnect, status
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, ConfigDict, Field
@@ -119,7 +120,7 @@ _ERR: dict[int | str, dict[str, Any]] = {
     401: {"model": ErrorModel, "description": "missing or wrong bearer token"},
     409: {"model": ErrorModel, "description": "not possible in the present state"},
     404: {"model": ErrorModel, "description": "no such item"},
-    422: {"description": "the request is invalid (the reason is in detail)"},
+    422: {"model": ErrorModel, "description": "the request is invalid (the reason is in detail)"},
     503: {"model": ErrorModel, "description": "not available yet"},
 }
 
@@ -151,6 +152,15 @@ def create_app(service: Service, token: str) -> FastAPI:
     async def _service_error(_: Any, exc: ServiceError) -> JSONResponse:
         return JSONResponse({"detail": str(exc)}, status_code=exc.status)
 
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_: Any, exc: RequestValidationError) -> JSONResponse:
+        # one readable sentence (the documented ErrorModel), not FastAPI's error list
+        parts = []
+        for e in exc.errors():
+            loc = ".".join(str(x) for x in e.get("loc", ()) if x != "body")
+            parts.append(f"{loc}: {e.get('msg', 'invalid')}" if loc else str(e.get("msg", "invalid")))
+        return JSONResponse({"detail": "; ".join(parts) or "invalid request"}, status_code=422)
+
     @app.get("/state", response_model=None, responses=_resp(503))
     def get_state() -> dict[str, Any]:
         """The latest state (:mod:`cdpr.telemetry` message, version 1)."""
@@ -180,7 +190,7 @@ def create_app(service: Service, token: str) -> FastAPI:
         return list(service.trajectories.values())
 
     @app.post("/trajectories/{tid}/start", status_code=202, response_model=Accepted, dependencies=[Auth],
-              responses=_resp(401, 404, 409))  # fmt: skip
+              responses=_resp(401, 404, 409, 422))  # fmt: skip
     def start_trajectory(tid: int) -> Accepted:
         """Start a stored trajectory at the next cycle (it must begin at the platform's pose)."""
         service.start_trajectory(tid)
@@ -236,7 +246,7 @@ def create_app(service: Service, token: str) -> FastAPI:
         service.set_mode(mode.lifecycle, mode.output)
         return Accepted(detail=f"mode change queued: {mode.model_dump(exclude_none=True)}")
 
-    @app.get("/events")
+    @app.get("/events", responses=_resp(422))
     def get_events(since: Annotated[int, Query(ge=0)] = 0, limit: Annotated[int, Query(ge=1, le=10000)] = 1000
                    ) -> list[dict[str, Any]]:  # fmt: skip
         """Events with ``seq > since`` (lifecycle, violations, trajectories), oldest first."""

@@ -10,6 +10,7 @@ Key expressions (``<robot>`` is the robot's name):
                                        trajectories, gains)
 ``cdpr/<robot>/config``    queryable   the robot file as JSON
 ``cdpr/<robot>/gains``     queryable   the gains in use as JSON
+``cdpr/<robot>/estop``     subscriber  any sample is an e-stop (like ``POST /estop``)
 =========================  ==========  ==============================================
 
 Configuration is explicit (:class:`BusConfig`): peer mode, listening on
@@ -61,6 +62,7 @@ class Bus:
     config: BusConfig = field(default_factory=BusConfig)
     config_json: Callable[[], str] = lambda: "{}"
     gains_json: Callable[[], str] = lambda: "{}"
+    on_estop: Callable[[], None] | None = None
 
     def __post_init__(self) -> None:
         import zenoh
@@ -77,6 +79,11 @@ class Bus:
         )
         self._q_gains = self.session.declare_queryable(
             f"{base}/gains", self._reply(lambda: self.gains_json())
+        )
+        self.estop_key = f"{base}/estop"
+        cb = self.on_estop
+        self._estop = (
+            self.session.declare_subscriber(self.estop_key, lambda _sample: cb()) if cb is not None else None
         )
 
     @staticmethod
@@ -96,7 +103,9 @@ class Bus:
 
     def close(self) -> None:
         """Undeclare everything and close the session."""
-        for ent in (self._q_config, self._q_gains, self._state, self._event):
+        for ent in (self._q_config, self._q_gains, self._state, self._event, self._estop):
+            if ent is None:
+                continue
             try:
                 ent.undeclare()
             except Exception:  # noqa: BLE001 - closing anyway

@@ -8,6 +8,10 @@
 ``cdpr scenario list|run``     the simulation experiments (``scenarios/``); ``run`` takes
                                ``--drive sim|canopen`` and ``--can-interface``,
                                ``--can-channel``, ``--can-bitrate`` (``drivers.factory``)
+``cdpr sweep``                 a campaign (grid / Monte-Carlo) over a scenario's parameters,
+                               local process pool or Ray (``scenarios.campaign``)
+``cdpr serve``                 the service (``server.serve``); starts the console too
+``cdpr console``               the viser operator console of a running service (``console.app``)
 
 Every command takes ``--json`` and then prints one JSON object on stdout.  Errors
 go to stderr with exit code 2 (bad input) or 1 (a computation that did not succeed,
@@ -461,9 +465,14 @@ def build_parser() -> argparse.ArgumentParser:
     psr.add_argument("--can-bitrate", type=int, default=None, help="bit rate of every bus in bit/s")
     psr.set_defaults(func=cmd_scenario_run)
 
+    from scenarios.campaign import add_parser as add_sweep
     from server.serve import add_parser as add_serve
 
+    add_sweep(sub)
     add_serve(sub)
+    from console.app import add_parser as add_console  # the console's own options; it never imports server
+
+    add_console(sub)
     return p
 
 

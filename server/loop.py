@@ -52,7 +52,7 @@ from cdpr.config import RobotConfig
 from cdpr.rotations import rpy_to_matrix
 from cdpr.types import FloatArray
 
-__all__ = ["Lifecycle", "LoopConfig", "StateBlock", "LoopProcess", "MODE_CODES"]
+__all__ = ["Lifecycle", "LoopConfig", "StateBlock", "TimingRing", "LoopProcess", "MODE_CODES"]
 
 
 class Lifecycle(enum.IntEnum):
@@ -181,6 +181,55 @@ class StateBlock:
                 pass
 
 
+class TimingRing:
+    """Per-cycle timing in shared memory: the last ``capacity`` cycles' lateness and
+    compute time (us), written by the loop, read by benchmarks and diagnostics.
+
+    Layout (float64): ``[count, (lateness_us, compute_us) * capacity]``; entry ``k`` of
+    cycle ``k`` sits at ``k % capacity``.  A reader that comes back within ``capacity``
+    cycles loses nothing (32768 cycles = 33 s at 1 kHz).
+    """
+
+    def __init__(self, capacity: int = 32768, name: str | None = None) -> None:
+        self.capacity = capacity
+        create = name is None
+        self.shm = SharedMemory(name=name, create=create, size=8 * (1 + 2 * capacity))
+        self.array = np.ndarray((1 + 2 * capacity,), dtype=np.float64, buffer=self.shm.buf)
+        if create:
+            self.array[0] = 0.0
+        self._data = self.array[1:].reshape(capacity, 2)
+
+    @property
+    def name(self) -> str:
+        """Name of the shared-memory segment."""
+        return self.shm.name
+
+    def put(self, lateness_us: float, compute_us: float) -> None:
+        """Writer: append one cycle."""
+        n = int(self.array[0])
+        self._data[n % self.capacity] = (lateness_us, compute_us)
+        self.array[0] = n + 1
+
+    def read(self, since: int) -> tuple[np.ndarray, int]:
+        """Reader: the entries of cycles ``since .. count-1`` (at most ``capacity``), (k, 2),
+        and the new ``count``."""
+        n = int(self.array[0])
+        start = max(since, n - self.capacity + 1)
+        idx = np.arange(start, n) % self.capacity
+        return self._data[idx].copy(), n
+
+    def close(self, unlink: bool = False) -> None:
+        """Detach (and remove the segment when ``unlink``)."""
+        del self._data
+        del self.array
+        self.shm.close()
+        if unlink:
+            try:
+                self.shm.unlink()
+            except FileNotFoundError:
+                pass
+
+
 STATUS_CODES = {"ok": 0, "fk_not_converged": 1, "tension_infeasible": 2}
 _CHECKS = (
     "estop",
@@ -205,7 +254,7 @@ def _die_with_parent() -> None:
             pass
 
 
-def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection) -> None:
+def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ring_name: str) -> None:
     """Body of the loop process (see the module docstring)."""
     _die_with_parent()
     stop_requested = threading.Event()
@@ -220,6 +269,7 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection) ->
     robot: RobotConfig = robot_from_dict(cfg.robot, "loop config")
     m = robot.m
     block = StateBlock(m, shm_name)
+    ring = TimingRing(name=ring_name)
     # controlled time advances one control period per cycle; the rate only paces the
     # cycles in wall time (equal for real drives; a simulated robot may run slower)
     dt = float(robot.sample_times.control)
@@ -296,6 +346,7 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection) ->
     last_parent_check = 0
     held_reason = ""
     last_overrun = False
+    hold_ref: Any = None
     a = block.array
     sl = block.slices
     out = None
@@ -421,7 +472,11 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection) ->
                     traj = None
                     emit("trajectory", state="finished", slot=int(traj_slot))
             else:
-                ref = TrajectoryPoint(hold_pose)
+                if hold_ref is None or hold_ref.pose is not hold_pose:
+                    # built (and validated) once per hold pose, not every cycle (38 us)
+                    hold_pose = np.asarray(hold_pose, dtype=float)
+                    hold_ref = TrajectoryPoint(hold_pose)  # keeps the array: pose is hold_pose
+                ref = hold_ref
                 progress = 0.0
             out = stack.update(meas, ref)
             overrun_extra = 0.0
@@ -474,6 +529,7 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection) ->
                 while time.perf_counter_ns() < t_busy:
                     pass
             compute = time.perf_counter_ns() - t0
+            ring.put(lateness / 1e3, compute / 1e3)
             block.begin()
             a[2] = t
             a[3] = float(lifecycle)
@@ -488,7 +544,7 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection) ->
             a[sl["rate"]] = out.z2
             a[sl["reference"]] = ref.pose
             a[sl["lambda1"]] = out.lambda1
-            if plant is not None:
+            if plant is not None and k % 10 == 0:  # the plant's full state costs ~100 us
                 a[sl["true_pose"]] = plant.state.pose
             a[sl["tensions"]] = out.tensions
             a[sl["lengths"]] = meas.lengths
@@ -536,6 +592,7 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection) ->
             block.end()
             emit("lifecycle", state="stopped", reason="loop ended")
             block.close()
+            ring.close()
 
 
 class LoopProcess:
@@ -547,13 +604,17 @@ class LoopProcess:
         self.cfg = cfg
         self.robot = robot_from_dict(cfg.robot, "loop config")
         self.block = StateBlock(self.robot.m)
+        self.ring = TimingRing()
         ctx = mp.get_context("spawn")
         self._cmd_r, self._cmd_w = ctx.Pipe(duplex=False)
         self._ev_r, self._ev_w = ctx.Pipe(duplex=False)
         self._lock = threading.Lock()
         self._pending_events: list[dict[str, Any]] = []
         self.process = ctx.Process(
-            target=_run, args=(cfg, self.block.name, self._cmd_r, self._ev_w), name="cdpr-loop", daemon=True
+            target=_run,
+            args=(cfg, self.block.name, self._cmd_r, self._ev_w, self.ring.name),
+            name="cdpr-loop",
+            daemon=True,
         )
 
     def start(self, timeout: float = 60.0) -> None:
@@ -611,6 +672,7 @@ class LoopProcess:
                 self.process.terminate()
                 self.process.join(timeout)
         self.block.close(unlink=True)
+        self.ring.close(unlink=True)
 
 
 def pose_error(reference: FloatArray, pose: FloatArray) -> tuple[float, float]:

@@ -144,6 +144,7 @@ class Service:
                 self.robot.name, self.config.bus,
                 config_json=lambda: self.robot.model_dump_json(),
                 gains_json=lambda: _json(gains_to_dict(self.gains)),
+                on_estop=self.estop,
             )  # fmt: skip
         for target, name in ((self._pump_events, "cdpr-events"), (self._pump_state, "cdpr-state")):
             th = threading.Thread(target=target, name=name, daemon=True)

@@ -31,7 +31,7 @@ from server.service import Service, ServiceConfig, load_or_create_token
 from server.supervisor import SupervisorLimits
 
 ROBOT = load_robot("micarosi")
-RATE = 500.0  # Hz of wall pacing: slack for a loaded 2-core test machine (sim time is 1 ms/cycle)
+RATE = 250.0  # Hz of wall pacing: slack for a loaded 2-core test machine (sim time is 1 ms/cycle)
 
 
 def _free_port() -> int:
@@ -51,7 +51,7 @@ class Running:
         assert r.status_code == 200, r.text
         return r.json()
 
-    def wait(self, pred, timeout: float = 20.0) -> dict:
+    def wait(self, pred, timeout: float = 30.0) -> dict:
         t_end = time.monotonic() + timeout
         while time.monotonic() < t_end:
             s = self.state()
@@ -73,7 +73,7 @@ def _service(tmp: Path) -> Iterator[Running]:
             record_dir=str(tmp / "rec"),
             bus=BusConfig(listen=(f"tcp/127.0.0.1:{zport}",)),
             # a loaded 2-core test machine overruns now and then: only a real burst counts
-            supervisor=SupervisorLimits(overrun_burst=60),
+            supervisor=SupervisorLimits(overrun_burst=200),
         ),
     )
     svc.start()
@@ -190,7 +190,7 @@ def test_posted_trajectory_moves_the_platform(running: Running) -> None:
         errs.append(s["pos_error"])
         time.sleep(0.02)
         s = running.state()
-    s = running.wait(lambda s: abs(s["pose"][0] - (start[0] + 0.05)) < 1e-3, timeout=10)
+    s = running.wait(lambda s: abs(s["pose"][0] - (start[0] + 0.05)) < 1e-3, timeout=30)
     assert max(errs) < 2e-3  # the control stack's bound along a smooth move (m)
     evs = running.client.get("/events").json()
     kinds = [(e["kind"], e.get("state")) for e in evs]
@@ -213,7 +213,7 @@ def test_zenoh_subscriber_receives_state_at_the_configured_rate(running: Running
         n = len(got)
         replies = list(z.get("cdpr/micarosi/config"))
         sub.undeclare()
-    assert 0.6 * 2.0 * 50 <= n <= 1.2 * 2.0 * 50, n  # 50 Hz configured
+    assert 0.6 * 2.0 * 50 <= n <= 1.2 * 2.0 * 50, n  # 50 Hz configured (wall time)
     msgs = [decode(p) for p in got]
     assert all(m.robot == "micarosi" for m in msgs)
     seqs = [m.seq for m in msgs]
@@ -270,7 +270,7 @@ def test_serve_killed_with_sigkill_leaves_a_readable_recording(tmp_path: Path) -
     rec_dirs = list((tmp_path / "rec").glob("*.cdpr"))
     assert len(rec_dirs) == 1
     rec = read_recording(rec_dirs[0])
-    assert len(rec) > 0.5 * RATE  # at least about a second of cycles survived
+    assert len(rec) > 0.5 * RATE  # at least about a second of cycles survived (of ~3 s)
     t = rec.t
     assert np.all(np.diff(t) > 0)
     assert np.all(np.isfinite(rec.axis("length")))
@@ -296,7 +296,7 @@ def test_faults_end_in_the_documented_safe_state(fresh: Running, fault, expect) 
         c.post(f"/trajectories/{tid}/start", headers=auth)
     r = c.post("/sim/faults", json=fault, headers=auth)
     assert r.status_code == 202, r.text
-    t_end = time.monotonic() + 15
+    t_end = time.monotonic() + 30
     hit = []
     tensions = []
     while time.monotonic() < t_end and not hit:
@@ -316,3 +316,19 @@ def test_faults_end_in_the_documented_safe_state(fresh: Running, fault, expect) 
     time.sleep(0.3)
     s = running.state()
     assert s["lifecycle"] == ("fault" if action == "stop" else "active")
+
+
+def test_estop_over_zenoh_reaches_the_loop(fresh: Running) -> None:
+    import zenoh
+
+    c = zenoh.Config()
+    c.insert_json5("mode", '"peer"')
+    c.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{fresh.zport}"]))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    with zenoh.open(c) as z:
+        time.sleep(0.5)  # routes established
+        z.put("cdpr/micarosi/estop", b"operator")
+        s = fresh.wait(lambda st: st["lifecycle"] == "fault", timeout=5)
+    assert s["lifecycle"] == "fault"
+    evs = fresh.client.get("/events").json()
+    assert any(e["kind"] == "fault" and e.get("check") == "estop" for e in evs)

@@ -1,0 +1,160 @@
+"""Benchmark: the service's real-time loop under load.
+
+Runs the service on the simulated MiCaRoSi (loop at ``--rate`` Hz in its own process,
+REST through uvicorn on 127.0.0.1, zenoh on loopback) for ``--seconds`` while two zenoh
+subscribers take the state and a client sends ``--rest`` REST requests per second, and
+the platform follows a circle like (4.33) (posted and started over REST).  Prints the
+cycle lateness (start minus deadline) median / p99 / max, the overrun count and share,
+the compute time per cycle median / p99, the loop process's memory growth, and, as the
+baseline in the same run, the lateness of the same loop before the load starts
+(``--baseline`` seconds, no subscribers, no requests).  Target: p99 lateness <= 200 us
+and <= 0.1 % overruns.
+
+Run: ``python benchmarks/loop.py [--seconds 60] [--rate 1000] [--rest 50]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import socket
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _stats(t: np.ndarray) -> str:
+    return f"median {np.median(t):7.1f} us  p99 {np.percentile(t, 99):7.1f} us  max {t.max():8.1f} us"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--baseline", type=float, default=5.0)
+    ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument("--rest", type=float, default=50.0, help="REST requests per second")
+    args = ap.parse_args()
+
+    import httpx
+    import uvicorn
+    import zenoh
+
+    from cdpr.config import load_robot
+    from server.api import create_app
+    from server.bus import BusConfig
+    from server.serve import bind
+    from server.service import Service, ServiceConfig, load_or_create_token
+
+    robot = load_robot("micarosi")
+    tmp = Path(tempfile.mkdtemp())
+    token, _ = load_or_create_token(tmp / "token")
+    zport = _free_port()
+    svc = Service(robot, ServiceConfig(rate_hz=args.rate, bus=BusConfig(listen=(f"tcp/127.0.0.1:{zport}",))))
+    svc.start()
+    sock = bind("127.0.0.1", 0)
+    port = sock.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(create_app(svc, token), log_level="warning", lifespan="off"))
+    th = threading.Thread(target=lambda: server.run(sockets=[sock]), daemon=True)
+    th.start()
+    url = f"http://127.0.0.1:{port}"
+    client = httpx.Client(base_url=url, timeout=10.0)
+    auth = {"Authorization": f"Bearer {token}"}
+    pid = svc.loop.process.pid
+    assert pid is not None
+    time.sleep(2.0)  # settle
+    ring = svc.loop.ring
+    # --- baseline: the loop alone -------------------------------------------------------
+    _, n0 = ring.read(0)
+    time.sleep(args.baseline)
+    base, n1 = ring.read(n0)
+    # --- load: circle, two subscribers, REST requests -----------------------------------
+    s0 = client.get("/state").json()["pose"]
+    w = 0.5
+    T = np.arange(0.0, args.seconds + 1e-9, 0.05)
+    poses = [[s0[0] + 0.1 * math.sin(w * t), s0[1] + 0.1 * (1 - math.cos(w * t)), s0[2], 0, 0, 0] for t in T]
+    r = client.post(
+        "/trajectories", json={"kind": "samples", "times": T.tolist(), "poses": poses}, headers=auth
+    )
+    r.raise_for_status()
+    tid = r.json()["id"]
+    counts = [0, 0]
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"peer"')
+    cfg.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{zport}"]))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    zs = [zenoh.open(cfg) for _ in range(2)]
+    key = f"cdpr/{robot.name}/state"
+    subs = [
+        z.declare_subscriber(key, lambda s, k=k: counts.__setitem__(k, counts[k] + 1))
+        for k, z in enumerate(zs)
+    ]
+    stop = threading.Event()
+    n_req = [0]
+
+    def requester() -> None:
+        period = 1.0 / args.rest
+        nxt = time.monotonic()
+        while not stop.is_set():
+            client.get("/state")
+            n_req[0] += 1
+            nxt += period
+            time.sleep(max(0.0, nxt - time.monotonic()))
+
+    rq = threading.Thread(target=requester, daemon=True)
+    mem0 = _rss_mb(pid)
+    client.post(f"/trajectories/{tid}/start", headers=auth).raise_for_status()
+    rq.start()
+    chunks = []
+    n = ring.read(0)[1]
+    t_end = time.monotonic() + args.seconds
+    while time.monotonic() < t_end:
+        time.sleep(1.0)
+        d, n = ring.read(n)
+        chunks.append(d)
+    stop.set()
+    rq.join(5)
+    mem1 = _rss_mb(pid)
+    state = client.get("/state").json()
+    for sub in subs:
+        sub.undeclare()
+    for z in zs:
+        z.close()
+    server.should_exit = True
+    th.join(10)
+    sock.close()
+    svc.close()
+    load = np.concatenate(chunks)
+    late, comp = load[:, 0], load[:, 1]
+    period_us = 1e6 / args.rate
+    over = int(np.sum(late + comp > period_us))
+    print(f"loop at {args.rate:g} Hz, {args.seconds:g} s under load: {load.shape[0]} cycles, "
+          f"{counts[0]} + {counts[1]} zenoh samples, {n_req[0]} REST requests")  # fmt: skip
+    print(f"lateness  under load  {_stats(late)}")
+    print(f"lateness  baseline    {_stats(base[:, 0])}  ({base.shape[0]} cycles, loop alone)")
+    print(f"compute   under load  median {np.median(comp):7.1f} us  p99 {np.percentile(comp, 99):7.1f} us")
+    bc = base[:, 1]
+    print(f"compute   baseline    median {np.median(bc):7.1f} us  p99 {np.percentile(bc, 99):7.1f} us")
+    print(f"overruns  {over} ({100 * over / max(1, load.shape[0]):.3f} %)  (lateness + compute > period)")
+    print(f"memory    loop process {mem0:.1f} -> {mem1:.1f} MiB ({mem1 - mem0:+.1f} MiB over the run)")
+    print(f"tracking  last pos_error {state['pos_error'] * 1e3:.3f} mm; lifecycle {state['lifecycle']}")
+    print("target: p99 lateness <= 200 us and <= 0.1 % overruns")
+
+
+if __name__ == "__main__":
+    main()
