@@ -102,6 +102,7 @@ _MODULES = (
     "scenarios.micarosi_disturbance",
     "scenarios.friction",
     "scenarios.ukf_estimation",
+    "scenarios.cables",
 )
 
 

@@ -367,7 +367,8 @@ def cmd_scenario_run(args: argparse.Namespace, con: Console) -> int:
         t.add_column("metric", style="bold")
         t.add_column("value", justify="right")
         for k, v in res.metrics.items():
-            t.add_row(k, f"{v:.6g}")
+            # numbers as numbers; grouped metrics (e.g. per load case) as compact JSON
+            t.add_row(k, f"{v:.6g}" if isinstance(v, int | float) else escape(json.dumps(v, default=float)))
         con.print(t)
         for f in res.figures:
             con.print(f"figure: {f}")

@@ -7,6 +7,10 @@ source: thesis §4.1 (14 mm steel cable, tensions up to 14 kN, conditions C1-C3,
 # 7 m horizontally and 2.8 m vertically: free length 7.35 m.  With the assumed linear
 # density below, the taut-string first mode sqrt(T/mu)/(2L) is 6.7 Hz at 7700 N and
 # 5.1 Hz at 4500 N, close to the measured 6.55 Hz (C3) and 5.18 Hz (C2) of Table 4.1.
+# Free length (used by the cable scenarios, scenarios/cables.py): the chord
+# |a_0 - b_0| = sqrt(6.8^2 + 2.8^2) = 7.354 m between the pulley exit and the ground
+# point (assumed, from the tracking volume; the thesis gives no length -- see
+# reference/NOTES.md).  It makes the cable lean 22.4 deg, inside the DSM limits (2.50).
 anchors:
   - [6.8, 0.0, 2.8]        # assumed: pulley exit point
 platform_points:
@@ -22,11 +26,17 @@ platform:
 cable:
   diameter: 0.014                  # thesis §4.1
   youngs_modulus: 1.0e11           # assumed, effective modulus of steel wire rope
-  # assumed: 0.8 kg/m, catalogue value of a 14 mm steel wire rope
+  # assumed: 0.8 kg/m, the order of catalogue values of 14 mm steel wire rope (the
+  # thesis gives none); with the free length above the finite-element and
+  # dynamic-stiffness models meet Table 4.1's first mode within 2 % under C2 and C3
   linear_density: 0.8              # assumed
   # assumed: 0.6 of the nominal circle is steel (stranded rope fill factor)
   area: 9.236e-5                   # assumed: 0.6 * pi * 0.014^2 / 4
-  damping_ratio: 0.005             # assumed; identified in §4.1 from decays
+  # assumed: the axial ratio of the plant's elastic cable.  §4.1 identifies, from the
+  # logarithmic decrement of marker five ((4.2)-(4.7)), one ratio per axis of the cable
+  # frame: zeta_x = 0.0095 (out-of-plane), zeta_y = 0.0044 (along the cable), zeta_z =
+  # 0.0028 (in-plane); the cable scenarios use those three (cdpr.cables.fem damping (2.35)).
+  damping_ratio: 0.005             # assumed
 drums:
   # The motor exerts up to 12.16 kN m for 14 kN of tension (§4.1): an effective drum
   # radius of 12.16e3 / 14e3 = 0.869 m at the motor side (the drivetrain has a gear).
