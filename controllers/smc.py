@@ -149,6 +149,13 @@ class ASTSMCGains:
     sample_time : float
         ``T_e`` in s, which sets the band ``mu = 4 Lambda1 T_e`` (3.34).  Default
         1 ms, the control period of the presets (``sample_times.control``).
+    mu_scale : float
+        Factor on the adaptation band: ``mu = 4 mu_scale Lambda1 T_e`` (> 0).  Default 1,
+        thesis (3.34).  This is the sensitivity the thesis (§3.3) calls hard to tune:
+        a wider band lets ``Lambda1`` fall back sooner (less chattering, larger
+        error); a narrower one keeps ``Lambda1`` growing while noise keeps ``|sigma|``
+        outside it (the gains grow without bound).  It is a knob for sweeps
+        (``scenarios.campaign``); ``T_e`` itself stays the control period.
     """
 
     lam: FloatArray = field(default_factory=lambda: np.full(6, 10.0))
@@ -158,12 +165,14 @@ class ASTSMCGains:
     omega: FloatArray = field(default_factory=lambda: np.full(6, OMEGA_THESIS))
     eta: FloatArray = field(default_factory=lambda: np.full(6, 1.0))
     sample_time: float = 1e-3
+    mu_scale: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("lam", "lambda1_min", "omega", "eta"):
             object.__setattr__(self, name, _vec6(name, getattr(self, name)))
         object.__setattr__(self, "epsilon", _positive("epsilon", self.epsilon))
         object.__setattr__(self, "sample_time", _positive("sample_time", self.sample_time))
+        object.__setattr__(self, "mu_scale", _positive("mu_scale", self.mu_scale))
         if self.lambda1_init is None:
             object.__setattr__(self, "lambda1_init", self.lambda1_min)
         else:
@@ -230,7 +239,7 @@ class SMCOutput:
     lambda2 : (6,)
         ``Lambda2 = 2 epsilon Lambda1`` used at this cycle (0 for the classical one).
     mu : (6,)
-        Adaptation band ``4 Lambda1 T_e`` at this cycle (0 for the classical one).
+        Adaptation band ``4 mu_scale Lambda1 T_e`` at this cycle (0 for the classical one).
     feedforward : (6,)
         The feed-forward part ``u_FF = h^{-1}(z2d_dot - f)``, thesis (3.35) (N, N m).
     acceleration : (6,)
@@ -351,7 +360,8 @@ def _super_twisting_step(
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """One cycle of the law in :class:`AdaptiveSuperTwisting` (compiled): returns
     ``sigma``, the acceleration correction ``Lambda e_dot + v``, ``Lambda2``, ``mu`` and the
-    next ``w`` and ``Lambda1`` (explicit Euler with step ``h``)."""
+    next ``w`` and ``Lambda1`` (explicit Euler with step ``h``).  ``Te`` is the band's time
+    ``mu_scale T_e``: ``mu = 4 Lambda1 Te``."""
     n = e.shape[0]
     sigma, corr, lam2, mu = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     w_new, lam1_new = np.empty(n), np.empty(n)
@@ -381,7 +391,7 @@ class AdaptiveSuperTwisting(_TaskSpaceSMC):
     .. math::
 
         \\sigma_k &= \\dot e_k + \\Lambda e_k \\\\
-        \\Lambda_{2,k} &= 2 \\epsilon \\Lambda_{1,k}, \\qquad \\mu_k = 4 \\Lambda_{1,k} T_e \\\\
+        \\Lambda_{2,k} &= 2 \\epsilon \\Lambda_{1,k}, \\qquad \\mu_k = 4 s_\\mu \\Lambda_{1,k} T_e \\\\
         v_k &= \\Lambda_{1,k} |\\sigma_k|^{1/2} \\mathrm{sign}(\\sigma_k) + w_k \\\\
         u_k &= h^{-1}\\big(\\dot z_{2,d} - f + \\Lambda \\dot e_k + v_k\\big) \\\\
         w_{k+1} &= w_k + dt\\, \\Lambda_{2,k}\\, \\mathrm{sign}(\\sigma_k) \\\\
@@ -389,6 +399,8 @@ class AdaptiveSuperTwisting(_TaskSpaceSMC):
             \\begin{cases} \\Omega\\, \\mathrm{sign}(|\\sigma_k| - \\mu_k) &
             \\Lambda_{1,k} > \\Lambda_{1,m} \\\\ \\eta & \\Lambda_{1,k} \\le \\Lambda_{1,m}
             \\end{cases}\\Big)
+
+    ``s_mu`` is :attr:`ASTSMCGains.mu_scale` (1 in the thesis's (3.34)).
 
     The ``max`` is a projection added to the discrete law: the continuous law (3.34)
     leaves the floor only by ``eta``; in discrete time a decreasing step could jump below
@@ -510,8 +522,9 @@ class AdaptiveSuperTwisting(_TaskSpaceSMC):
         gn = self._gains
         lam1 = self._lambda1
         sigma, corr, lam2, mu, self._w, self._lambda1 = _super_twisting_step(
-            e, e_dot, gn.lam, lam1, self._w, gn.lambda1_min, gn.epsilon, gn.omega, gn.eta, gn.sample_time, h
-        )
+            e, e_dot, gn.lam, lam1, self._w, gn.lambda1_min, gn.epsilon, gn.omega, gn.eta,
+            gn.mu_scale * gn.sample_time, h,
+        )  # fmt: skip
         u, u_ff = self._wrenches(x, a_d, corr)
         return SMCOutput(
             wrench=u, sigma=sigma, lambda1=lam1, lambda2=lam2, mu=mu, feedforward=u_ff,

@@ -34,12 +34,14 @@ first half.  Thesis: 0.5 % (on, in motion), 2.5 % (on, reversals), 3 % (off).
 no cable) driven by ``a cos(2 pi f t)`` in torque mode through the drive's torque path,
 ``f`` stepping through 1--33 Hz; the velocity amplitude of each step is fitted and
 ``velocity_amplitude_slope`` is the log--log slope of amplitude over frequency: -1 for
-an inertia, (4.20).
+an inertia, (4.20).  Campaign parameters (:data:`DT_PARAMETERS`, ``params=``):
+``torque_fraction`` (the amplitude over ``M0``, default 5 %) and ``periods`` per step.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +57,7 @@ from controllers.friction import (
     friction_length_offset,
 )
 from drivers.simulated import SimulatedDrive
+from scenarios.parameters import Parameter, Value, bind, declare
 from scenarios.runner import ScenarioResult, register
 
 # --- friction_compensation (thesis §3.2.1) -------------------------------------------------
@@ -294,6 +297,11 @@ DT_EFFECTS = {
     "friction": {"viscous": 2e-5, "coulomb": 0.01, "static": 0.013, "stribeck_velocity": 0.5},
     "actuation": {"torque_dead_time": 0.002, "torque_lag": 0.00057665},
 }
+DT_PARAMETERS = {
+    "torque_fraction": Parameter(0.05, "torque amplitude a_a over the standstill torque M0 (-)",
+                                 minimum=0.0, exclusive_minimum=True, maximum=1.0),
+    "periods": Parameter(DT_PERIODS, "periods per frequency step (the first two are discarded)", minimum=3),
+}  # fmt: skip
 
 
 @register(
@@ -301,8 +309,14 @@ DT_EFFECTS = {
     "detached motor under a cosine torque of rising frequency (thesis (4.17)-(4.20))",
     "micarosi",
 )
-def run_direct_torque(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioResult:
-    """Run ``direct_torque``; see the module docstring."""
+@declare(DT_PARAMETERS)
+def run_direct_torque(
+    robot: RobotConfig, seed: int = 0, out: Path | None = None, params: Mapping[str, Value] | None = None
+) -> ScenarioResult:
+    """Run ``direct_torque``; see the module docstring.  ``params``: values of
+    :data:`DT_PARAMETERS` (the others keep their defaults)."""
+    p = bind(DT_PARAMETERS, params)
+    periods = int(p["periods"])
     mo, dr = robot.motor_list[0], robot.drum_list[0]
     inertia = mo.rotor_inertia + dr.inertia / mo.gear_ratio**2
     effects = {**DT_EFFECTS, **robot.effects}
@@ -314,11 +328,11 @@ def run_direct_torque(robot: RobotConfig, seed: int = 0, out: Path | None = None
         float(act.get("torque_lag", act.get("lag", 0.0))),
     )  # fmt: skip
     motor = Winch(inertia, friction, step=min(1e-4, dt / 10))
-    amp = 0.05 * mo.standstill_torque  # a_a: 5 % of M0
+    amp = float(p["torque_fraction"]) * mo.standstill_torque  # a_a: 5 % of M0 by default
     amps, t_all, w_all = [], [], []
     t = 0.0
     for f in DT_FREQS:
-        n = int(round(DT_PERIODS / f / dt))
+        n = int(round(periods / f / dt))
         # centre the speed: start the cosine where the integral (4.19) has zero mean
         motor.omega[:] = 0.0
         speeds = np.empty(n)

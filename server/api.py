@@ -44,6 +44,7 @@ class GainsModel(_Strict):
     lam: _Six = Field(description="sliding-surface weights Lambda, 1/s (6)")
     lambda1_min: _Six = Field(description="floor of the adaptive gain Lambda1 (6)")
     epsilon: float = Field(gt=0, le=10, description="Lambda2 = 2 epsilon Lambda1")
+    mu_scale: float = Field(default=1.0, gt=0, le=100, description="band mu = 4 mu_scale Lambda1 T_e")
     omega: _Six = Field(description="adaptation rate Omega (6)")
     eta: _Six = Field(description="growth rate at the floor (6)")
     differentiator_L: float = Field(gt=0, le=1e6, description="differentiator Lipschitz constant L")
@@ -57,6 +58,7 @@ class GainsModel(_Strict):
         a = ASTSMCGains(
             lam=np.asarray(self.lam), lambda1_min=np.asarray(self.lambda1_min), epsilon=self.epsilon,
             omega=np.asarray(self.omega), eta=np.asarray(self.eta), sample_time=current.astsmc.sample_time,
+            mu_scale=self.mu_scale,
         )  # fmt: skip
         return StackGains(
             astsmc=a, differentiator_L=self.differentiator_L,

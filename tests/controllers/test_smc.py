@@ -294,6 +294,8 @@ def test_boundary_layer_removes_the_chattering():
         ({"omega": [1.0] * 7}, "omega"),
         ({"eta": [1, 1, 1, 1, 1, float("inf")]}, "eta"),
         ({"sample_time": 0.0}, "sample_time"),
+        ({"mu_scale": 0.0}, "mu_scale"),
+        ({"mu_scale": float("inf")}, "mu_scale"),
         ({"lambda1_init": [1.0] * 6}, "lambda1_init"),
         ({"lam": "fast"}, "lam"),
     ],
@@ -389,6 +391,25 @@ def test_explicit_discrete_update():
     dx_u = platform_rhs(0.0, x, out0.wrench, NOMINAL)[6:]
     dx_ff = platform_rhs(0.0, x, out0.feedforward, NOMINAL)[6:]
     np.testing.assert_allclose(dx_u - dx_ff, corr_acc, atol=1e-12)
+
+
+def test_mu_scale_widens_the_adaptation_band():
+    """``mu = 4 mu_scale Lambda1 T_e``; the default 1 is (3.34) and changes nothing."""
+    assert ASTSMCGains().mu_scale == 1.0 and ASTSMCGains(mu_scale=1.0) == ASTSMCGains()
+    assert ASTSMCGains(mu_scale=2.0) != ASTSMCGains()
+    x = start(np.array([0.0, 0.0, -0.001, 0.0, 0.0, 0.0]))  # z: sigma = 0.01
+    init = np.array([11.0, 11, 11, 5, 5, 5])
+    outs = {}
+    for scale in (1.0, 0.1):  # band on z: 0.044 and 0.0044
+        ctrl = AdaptiveSuperTwisting(NOMINAL, gains=ASTSMCGains(lambda1_init=init, mu_scale=scale))
+        outs[scale] = (ctrl.update(x, HOME, np.zeros(6), np.zeros(6), DT), ctrl.lambda1)
+    for scale, (out, _) in outs.items():
+        np.testing.assert_allclose(out.mu, 4 * scale * init * 1e-3)
+    assert outs[1.0][1][2] < 11  # |sigma| = 0.01 inside the band 0.044: Lambda1 falls
+    assert outs[0.1][1][2] > 11  # outside the band 0.0044: it grows
+    reference = AdaptiveSuperTwisting(NOMINAL, gains=ASTSMCGains(lambda1_init=init))
+    ref = reference.update(x, HOME, np.zeros(6), np.zeros(6), DT)
+    np.testing.assert_array_equal(ref.wrench, outs[1.0][0].wrench)  # default-preserving
 
 
 def test_from_robot_uses_the_nominal_platform_and_sample_time():
