@@ -5,12 +5,6 @@ Prints, on lines of their own, ``REST: http://<host>:<port>``, ``Console: ...`` 
 then serves until Ctrl-C (SIGINT) or SIGTERM, and shuts down in order: REST stops
 accepting, the loop stops the drives and closes the recording, zenoh closes, the port
 is released.
-
-The operator console (``cdpr console``, :mod:`console.app`) is started by default as a
-process of its own (``python -m console``, never imported here: it talks to the service
-only over REST and zenoh), on ``--console-port``, with the token in its environment;
-``Console: http://127.0.0.1:<port>`` is the address it reports.  It dies with the
-service; ``--no-console`` leaves it out.
 """
 
 from __future__ import annotations
@@ -18,16 +12,13 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
-import queue
 import signal
 import socket
-import subprocess
 import sys
-import threading
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_parser", "run_service", "bind", "start_console"]
+__all__ = ["add_parser", "run_service", "bind"]
 
 
 def bind(host: str, port: int) -> socket.socket:
@@ -39,39 +30,6 @@ def bind(host: str, port: int) -> socket.socket:
     s.listen(128)
     s.setblocking(False)
     return s
-
-
-def start_console(api: str, zenoh: str | None, port: int, token: str, timeout: float = 60.0
-                  ) -> tuple[subprocess.Popen[str] | None, str]:  # fmt: skip
-    """Start the console process on ``port`` for the service at ``api`` (zenoh endpoint
-    ``zenoh`` or ``None``); returns the process and its address, or ``None`` and why not.
-    A daemon thread reads its output: the address line, then the rest (to stderr)."""
-    cmd = [sys.executable, "-m", "console", "--api", api, "--connect", zenoh or "none", "--port", str(port),
-           "--wait", "120", "--exit-with-parent"]  # fmt: skip
-    env = {**os.environ, "CDPR_TOKEN": token}
-    try:
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
-    except OSError as exc:
-        return None, f"failed to start ({exc})"
-    found: queue.Queue[str] = queue.Queue()
-
-    def read() -> None:
-        for line in proc.stdout or ():
-            if line.startswith("Console: http"):
-                found.put(line.split(" ", 1)[1].strip())
-            else:
-                print(f"console: {line}", end="", file=sys.stderr, flush=True)
-        found.put("")
-
-    threading.Thread(target=read, name="console-output", daemon=True).start()
-    try:
-        where = found.get(timeout=timeout)
-    except queue.Empty:
-        where = ""
-    if where:
-        return proc, where
-    proc.kill()
-    return None, f"failed to start (exit code {proc.wait()}; see its messages above)"
 
 
 def default_state_dir() -> Path:
@@ -101,18 +59,13 @@ def run_service(args: argparse.Namespace, out: Any = None) -> int:
     )  # fmt: skip
     sock = bind(args.host, args.port)
     host, port = sock.getsockname()[:2]
-    console: subprocess.Popen[str] | None = None
     try:
         svc.start()
         app = create_app(svc, token)
         config = uvicorn.Config(app, log_level="warning", lifespan="off")
         server = uvicorn.Server(config)
-        if not args.no_console:
-            local = "127.0.0.1" if host in ("0.0.0.0", "::") else host
-            zen = None if bus is None else f"tcp/127.0.0.1:{args.zenoh_port}"
-            console, where = start_console(f"http://{local}:{port}", zen, args.console_port, token)
         print(f"REST: http://{host}:{port}  (docs: http://{host}:{port}/docs)", file=out, flush=True)
-        print(f"Console: {'off (--no-console)' if args.no_console else where}", file=out, flush=True)
+        print("Console: disabled -- the viser console is not part of this build yet", file=out, flush=True)
         if created:
             print(f"Token: {token}  (stored in {token_path}, mode 0600; shown once)", file=out, flush=True)
         else:
@@ -125,12 +78,6 @@ def run_service(args: argparse.Namespace, out: Any = None) -> int:
         asyncio.run(server.serve(sockets=[sock]))
     finally:
         sock.close()
-        if console is not None:
-            console.terminate()
-            try:
-                console.wait(10)
-            except subprocess.TimeoutExpired:
-                console.kill()
         svc.close()
         print("stopped: drives stopped, recording closed, port released", file=out, flush=True)
     return 0
@@ -149,7 +96,6 @@ def add_parser(sub: Any) -> None:
     ps.add_argument("--zenoh-connect", action="append", help="zenoh endpoint to connect to (repeatable)")
     ps.add_argument("--no-zenoh", action="store_true", help="do not open a zenoh session")
     ps.add_argument("--no-console", action="store_true", help="do not start the viser console")
-    ps.add_argument("--console-port", type=int, default=8080, help="console port (0: any free port)")
     ps.add_argument("--record", action="store_true", help="record the run (see docs/recording-format.md)")
     ps.add_argument("--record-dir", default="recordings", help="directory of the recordings")
     ps.set_defaults(func=lambda args, con: run_service(args))
