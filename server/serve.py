@@ -75,7 +75,10 @@ def run_service(args: argparse.Namespace, out: Any = None) -> int:
         if svc.recording is not None:
             print(f"Recording: {svc.recording}", file=out, flush=True)
         signal.signal(signal.SIGTERM, lambda *_: setattr(server, "should_exit", True))
-        asyncio.run(server.serve(sockets=[sock]))
+        try:
+            asyncio.run(server.serve(sockets=[sock]))
+        except KeyboardInterrupt:  # uvicorn re-raises the Ctrl-C it handled: a clean stop
+            pass
     finally:
         sock.close()
         svc.close()
