@@ -39,6 +39,7 @@ _KINDS: tuple[str, ...] = get_args(DriveKind)
 #: SDO answer took more than 0.5 s (measured: a CI failure); 2 s costs nothing in simulation
 SIM_RESPONSE_TIMEOUT = 2.0
 SIM_HEARTBEAT_TIMEOUT = 2.0
+SIM_SDO_TIMEOUT = 2.0
 
 
 @dataclass(frozen=True)
@@ -146,6 +147,8 @@ def make_drive(
             net = replace(net, response_timeout=SIM_RESPONSE_TIMEOUT)
         if "heartbeat_timeout" not in network_options and robot.drive is None:
             net = replace(net, heartbeat_timeout=SIM_HEARTBEAT_TIMEOUT)
+        if "sdo_timeout" not in network_options:
+            net = replace(net, sdo_timeout=SIM_SDO_TIMEOUT)
         drv, _ = simulated_canopen_drive(
             robot, seed=seed, pose=pose, tensions=tensions, network=net, loss_rate=loss_rate, latency=latency
         )

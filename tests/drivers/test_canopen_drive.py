@@ -73,6 +73,9 @@ def virtual(
     """A started (and activated) CANopen drive with simulated nodes, and a sniffer on bus 0."""
     kw.setdefault("response_timeout", 0.5)
     kw.setdefault("heartbeat_timeout", 1.0)
+    # the simulated nodes answer SDOs from Python threads of this process: on a loaded
+    # 2-core machine (CI) an answer can take longer than the drive's 0.3 s default
+    kw.setdefault("sdo_timeout", 2.0)
     drive, vr = simulated_canopen_drive(robot, **kw)
     sniffer = can.Bus(interface="virtual", channel=drive.config.buses[0].channel)
     try:
@@ -90,7 +93,7 @@ def hold(drive: CANopenDrive, vr: VirtualRobot) -> Command:
 
 
 def test_start_up_configures_the_nodes_by_sdo_and_walks_the_state_machine():
-    drive, vr = simulated_canopen_drive(SLOW, response_timeout=0.5)
+    drive, vr = simulated_canopen_drive(SLOW, response_timeout=0.5, sdo_timeout=2.0)
     sniffer = can.Bus(interface="virtual", channel=drive.config.buses[0].channel)
     with pytest.raises(RuntimeError, match="not measuring"):
         drive.read()
@@ -345,7 +348,9 @@ def test_closed_loop_through_canopen_equals_the_simulated_drive_with_the_same_qu
 
     def run_canopen() -> np.ndarray:
         nonlocal reference
-        drive, vr = simulated_canopen_drive(MICAROSI, seed=5, response_timeout=1.0, heartbeat_timeout=2.0)
+        drive, vr = simulated_canopen_drive(
+            MICAROSI, seed=5, response_timeout=1.0, heartbeat_timeout=2.0, sdo_timeout=2.0
+        )
         reference = vr.plant.pose0 + np.array([0.01, -0.01, 0.01, 0, 0, 0.03])
         ctrl = JointSpacePID(MICAROSI, reference)
         poses = []
