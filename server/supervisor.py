@@ -50,10 +50,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from cdpr.config import RobotConfig
-from cdpr.kinematics import structure_matrix
+from cdpr.kinematics import SimplifiedKinematics
 from cdpr.signals import Command
 from cdpr.types import FloatArray
-from cdpr.workspace import capacity_margin, gravity_wrench_set
+from cdpr.workspace import CapacityMarginCheck, gravity_wrench_set
 
 __all__ = ["Action", "Violation", "SupervisorLimits", "Supervisor"]
 
@@ -114,6 +114,8 @@ class Supervisor:
         self._lo = np.asarray(robot.workspace.min, dtype=float)
         self._hi = np.asarray(robot.workspace.max, dtype=float)
         self._wset = gravity_wrench_set(robot)
+        self._margin = CapacityMarginCheck(self._wset, robot.m, robot.tension.min, robot.tension.max)
+        self._kin = SimplifiedKinematics(robot)
         self._cycle = 0
         self._no_pose = 0
         self._overruns: deque[int] = deque()
@@ -192,8 +194,8 @@ class Supervisor:
                 "workspace", Action.HOLD, f"position {np.round(r, 3).tolist()} m outside the box"
             )
         if self._cycle % lim.margin_every == 0:
-            A = structure_matrix(pose, self.robot)
-            self.last_margin = float(capacity_margin(A, self._wset, f_lo, f_hi))
+            _, J = self._kin.lengths_jacobian(pose)
+            self.last_margin = self._margin(-J.T)  # A = -J^T (2.22)
             if not self.last_margin > 0:
                 return Violation(
                     "workspace", Action.HOLD,

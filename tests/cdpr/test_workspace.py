@@ -13,6 +13,7 @@ from scipy.optimize import linprog
 from cdpr.config import load_robot
 from cdpr.kinematics import structure_matrix
 from cdpr.workspace import (
+    CapacityMarginCheck,
     WrenchSet,
     capacity_margin,
     gravity_wrench_set,
@@ -62,6 +63,22 @@ def test_margin_sign_agrees_with_linprog_on_2000_poses():
         inside += margin[k] > 0
         outside += margin[k] < 0
     assert inside > 200 and outside > 200  # both answers are exercised
+
+
+def test_prepared_margin_check_equals_capacity_margin_and_rejects_bad_sets():
+    """The supervisor's per-cycle check is the same margin, pose by pose."""
+    wset = gravity_wrench_set(ROBOT)
+    check = CapacityMarginCheck(wset, ROBOT.m, FMIN, FMAX)
+    poses = random_poses(300, 3)
+    A = structure_matrix(poses, ROBOT)
+    ref = capacity_margin(A, wset, FMIN, FMAX)
+    got = np.array([check(A[k]) for k in range(len(poses))])
+    np.testing.assert_array_equal(got, ref)
+    assert (ref > 0).any() and (ref < 0).any()
+    with pytest.raises(ValueError, match="finite"):
+        CapacityMarginCheck(np.full((4, 6), np.nan), ROBOT.m, FMIN, FMAX)
+    with pytest.raises(ValueError, match="f_min < f_max"):
+        CapacityMarginCheck(wset, ROBOT.m, 10.0, 5.0)
 
 
 def test_box_of_wrenches_agrees_with_linprog_vertex_by_vertex():
