@@ -1,13 +1,15 @@
-"""Benchmark: real-time factor of the simulated plant, rigid and elastic cables.
+"""Benchmark: real-time factor of the simulated plant, rigid, elastic and finite-element cables.
 
 Steps the MiCaRoSi plant at the 1 kHz control rate with sinusoidal motor torques
 around the holding torques and prints, per control period, the median and p99 wall
 time and the real-time factor (control period / median), beside a straightforward
 numpy implementation of the same model (RK4 on ``cdpr.kinematics`` and
 ``cdpr.dynamics``, all cables taut, no friction) run in the same process, and the
-ratio.
+ratio.  The finite-element cables (effect ``fem_cable``, ``--elements`` points per
+cable) have no numpy baseline; their line compares with the elastic plant of the same
+run instead, and gives the mean coupling iterations per internal step.
 
-Run: ``python benchmarks/plant.py [--seconds S] [--robot NAME]``
+Run: ``python benchmarks/plant.py [--seconds S] [--robot NAME] [--elements N]``
 """
 
 from __future__ import annotations
@@ -81,13 +83,21 @@ class NumpyPlant:
         self.y = y
 
 
-def run(robot: RobotConfig, seconds: float) -> None:
+def run(robot: RobotConfig, seconds: float, elements: int = 10) -> None:
     T = robot.sample_times.control
     steps = int(round(seconds / T))
-    for label, eff in (("rigid", {}), ("elastic", {"cable_elasticity": {}})):
+    medians: dict[str, float] = {}
+    for label, eff in (
+        ("rigid", {}),
+        ("elastic", {"cable_elasticity": {}}),
+        ("fem", {"fem_cable": {"elements": elements}}),
+    ):
         r = robot.replace(effects=eff)
         plant = Plant(r)
         plant.step(plant.hold_torques)  # compile / load the kernels
+        if label == "fem":
+            fem_line(plant, steps, medians.get("elastic"))
+            continue
         base = NumpyPlant(r, plant)
         n_int = int(round(T / plant.dt))
         amp = 0.05 * plant.hold_torques
@@ -106,6 +116,7 @@ def run(robot: RobotConfig, seconds: float) -> None:
             base.step(tau, T, n_int)
             btimes[k] = time.perf_counter_ns() - t0
         med, p99 = np.median(times) / 1e3, np.percentile(times, 99) / 1e3
+        medians[label] = med
         bmed, bp99 = np.median(btimes) / 1e3, np.percentile(btimes, 99) / 1e3
         print(
             f"{label:<8} internal step {plant.dt * 1e3:.3f} ms | cdpr median {med:7.1f} us p99 {p99:7.1f} us"
@@ -114,6 +125,29 @@ def run(robot: RobotConfig, seconds: float) -> None:
         )
     print(f"robot {robot.name}, {steps} control periods of {T * 1e3:g} ms, numpy {np.__version__}")
     drive_cycle(robot, seconds)
+
+
+def fem_line(plant: Plant, steps: int, elastic_median: float | None = None) -> float:
+    """Time ``steps`` control periods of the FEM plant; print median, p99, real-time factor."""
+    T = plant.robot.sample_times.control
+    amp = 0.05 * plant.hold_torques
+    phase = np.arange(plant.params.m)
+    times = np.empty(steps)
+    for k in range(steps):
+        tau = plant.hold_torques + amp * np.sin(2 * np.pi * 1.5 * k * T + phase)
+        t0 = time.perf_counter_ns()
+        plant.step(tau)
+        times[k] = time.perf_counter_ns() - t0
+    med, p99 = np.median(times) / 1e3, np.percentile(times, 99) / 1e3
+    fc = plant.fem_cables
+    assert fc is not None
+    ref = f" | {med / elastic_median:5.1f}x the elastic plant's median" if elastic_median else ""
+    print(
+        f"fem      internal step {plant.dt * 1e3:.3f} ms | cdpr median {med:7.1f} us p99 {p99:7.1f} us"
+        f" -> real-time factor {T * 1e6 / med:6.1f}x | {fc.positions.shape[1]} points per cable,"
+        f" {fc.coupling_iterations:.2f} coupling iterations per step{ref}"
+    )
+    return float(med)
 
 
 def drive_cycle(robot: RobotConfig, seconds: float) -> None:
@@ -149,8 +183,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--robot", default="micarosi")
+    ap.add_argument("--elements", type=int, default=10, help="points per finite-element cable")
     args = ap.parse_args()
-    run(load_robot(args.robot), args.seconds)
+    run(load_robot(args.robot), args.seconds, args.elements)
 
 
 if __name__ == "__main__":

@@ -20,8 +20,32 @@ The plant is deliberately richer than the controllers' nominal model.  It integr
       a unilateral spring--damper per cable, tension ``EA (l - L)/L + c (l_dot - L_dot)``
       while stretched, from the cable's modulus, cross-section and current free length.
 
-  A finite-element cable is the cable-models issue's; it plugs in as a third cable
-  model beside these two.
+  ``fem`` (effect ``fem_cable``)
+      a lumped-mass finite-element cable per cable, thesis (2.33)--(2.36)
+      (:class:`cdpr.cables.fem.FemCable`): ``n`` points from the anchor ``a_i`` (node 0,
+      fixed) to the platform point ``B_i = r + R b_i`` (node ``n - 1``, moved by the
+      platform), joined by tension-only axial springs with the elastic and geometric
+      stiffness, gravity on the free nodes, so the cables sag.  The segments' unstretched
+      lengths scale together with the free length ``L_i = L_0 - (r_D/n) theta_i``; the
+      lumped masses stay those of the start (the cable's mass in the span is constant, an
+      error of ``mu`` times the length paid out).  The end node's mean force acts on the
+      platform at ``b_i``; the drum feels ``(r_D/n) dV/dL``, the force conjugate to the
+      free length -- for segments scaled together the length-weighted mean of
+      ``T_s (1 + eps_s/2)``, between the anchor and platform-end tensions (which differ
+      by the cable's weight along the height, ~0.03 N on the MiCaRoSi).  The platform
+      carries the platform-end half segments (``mu L_s / 2`` at each ``b_i``), the frame
+      the anchor-end halves.  The start is the static sag equilibrium: each cable's
+      unstretched length gives the platform-end tension, and the tensions are
+      redistributed (3.16) with the sagging ends' directions until the platform is at
+      rest too.  Damping: the cable's ``damping_ratio`` as an axial Kelvin--Voigt dashpot
+      ``c_ax = c L_0`` (the elastic model's ``c`` on the strain rate) and, optionally, the
+      diagonal damping (2.35) with ratios ``modal_damping`` of the fundamentals along the
+      cable frame ``K_C`` (3.68)--(3.70) of the start.  The cable runs straight from
+      ``a_i``: it cannot be combined with ``pulley_kinematics`` (the point where the cable
+      leaves a pulley moves, which a fixed node cannot represent), nor with
+      ``cable_elasticity``.  :attr:`Plant.fem_cables` gives the nodes and end forces;
+      ``PlantState.tension`` is the platform-end tension (mean over the last internal
+      step).
 
 **Integrator.**  Classical fourth-order Runge--Kutta with a fixed internal step,
 chosen from the stiffest mode: for elastic cables ``dt <= 0.3 / omega_max`` with
@@ -32,16 +56,37 @@ axial modes of these cables are resolved, not merely stabilised, at that step (R
 error at ``omega dt = 0.3`` is ~1e-5 per period), the unilateral cable and the stick--
 slip friction are non-smooth and make Newton iterations of an implicit step fragile,
 and one RK4 step costs four right-hand sides with no Jacobian and no linear solve
-beyond the 6x6 mass matrix.  The stiff finite-element cables of the cable-models issue
-will need an implicit integrator of their own.  Switching events (slack/taut, stick/
-slip) are decided at the start of each internal step and held during it.  The
-right-hand sides are compiled with numba: numpy's per-call overhead on 8-element
-arrays would otherwise cost more than the arithmetic.
+beyond the 6x6 mass matrix.  Switching events (slack/taut, stick/slip) are decided at
+the start of each internal step and held during it.  The right-hand sides are
+compiled with numba: numpy's per-call overhead on 8-element arrays would otherwise
+cost more than the arithmetic.
+
+**Integrator of the finite-element cables.**  Their axial modes (kHz for 10 points on the
+MiCaRoSi) are far too stiff for RK4, so the ``fem`` model integrates the whole system --
+platform, drums, cables -- with the implicit midpoint rule, the cables by the discrete-
+gradient step of :mod:`cdpr.cables._kernels` (energy-exact, A-stable), the platform by
+the midpoint Newton--Euler equations about its centre of mass with a Cayley attitude
+update, the drums by the midpoint winch equation.  The parts are coupled by a fixed-point
+iteration on the platform's and drums' end-of-step velocities (each iteration one
+Newton-solved step per cable to the platform point it implies), predicted from the last
+step's accelerations and repeated until the end positions move less than 1e-12 m (3
+iterations on the MiCaRoSi in motion).  Moments are taken as ``(b - c) x (R_0^T + R_1^T) F
+/ 2``, which makes their work with the Cayley update exactly the cable's support work,
+and the drum's length work is exactly the cable's: the energy books balance to the
+iteration tolerance (~1e-11 of the stored energy) at any step.  An explicit, staggered
+coupling (forces of the last step held) gains energy and diverges.  The step is the
+elastic model's (0.33 ms for the MiCaRoSi, three per control period); stick/slip is
+decided at each step start as for the elastic cables.  Cost: ~0.6 ms per 1 ms control
+period for 8 cables of 10 points (``benchmarks/plant.py``), ~30x the elastic model.
 
 **Effects** (``RobotConfig.effects``; each off unless named, every key checked):
 
 ``friction``             drivetrain friction, :func:`cdpr.drivetrain.friction_params_from_effect`
 ``cable_elasticity``     elastic cables; optional ``damping_ratio`` overrides the cable's
+``fem_cable``            finite-element cables: ``elements`` (points per cable including both
+                         ends, thesis ``n_i``, integer >= 3, default 10), ``damping_ratio``
+                         (axial, default the cable's), ``modal_damping`` [zeta_x, zeta_y,
+                         zeta_z] of (2.35) along ``K_C``, each in [0, 1) (default 0)
 ``pulley_kinematics``    the plant uses the pulley model (2.2)--(2.5) (the controller may not)
 ``platform_error``       ``com_offset`` [m, K_P], ``payload_mass`` [kg] at ``payload_position``
                          [m, K_P], ``inertia_scale`` [3 factors] of the principal inertia
@@ -67,7 +112,7 @@ Noise with a covariance is drawn as in thesis §2.3.2: ``xi = T sqrt(Lambda) r``
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numba
@@ -75,6 +120,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import lsq_linear
 
+from cdpr.cables import _kernels as kern
+from cdpr.cables.fem import FemCable
 from cdpr.config import RobotConfig
 from cdpr.drivetrain import FrictionParams, friction_params_from_effect, schedule_levels, sliding_friction
 from cdpr.dynamics import _body_kernel
@@ -86,6 +133,7 @@ __all__ = [
     "EFFECTS",
     "PlantParams",
     "PlantState",
+    "FemCableState",
     "PlantSensors",
     "CommandChannel",
     "Plant",
@@ -98,6 +146,7 @@ EFFECTS: dict[str, set[str]] = {
         "stiction_velocity", "drift", "schedule",
     },
     "cable_elasticity": {"damping_ratio"},
+    "fem_cable": {"elements", "damping_ratio", "modal_damping"},
     "pulley_kinematics": set(),
     "platform_error": {"com_offset", "payload_mass", "payload_position", "inertia_scale"},
     "geometry_error": {"anchor_offset", "anchor_std", "drum_radius_scale", "drum_radius_std"},
@@ -109,7 +158,7 @@ EFFECTS: dict[str, set[str]] = {
     "external_wrench": {"events"},
 }  # fmt: skip
 
-CableModel = Literal["rigid", "elastic"]
+CableModel = Literal["rigid", "elastic", "fem"]
 
 # layout of the integrated state vector y (m cables)
 _R, _Q, _V, _W = slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13)
@@ -158,6 +207,51 @@ def correlated_noise(rng: np.random.Generator, cov: FloatArray, size: int | None
     r = rng.standard_normal(n if size is None else (size, n))
     out: FloatArray = r @ scale.T
     return out
+
+
+def _fem_effect(
+    params: dict[str, Any] | None, elastic: bool, pulleys: bool, zeta_cable: float
+) -> tuple[int, float, FloatArray]:
+    """Check the ``fem_cable`` effect: ``(elements, axial damping ratio, modal damping ratios)``.
+
+    ``elements`` is the number of mass points per cable including both ends (the thesis's
+    ``n_i`` of (2.34), as :meth:`cdpr.cables.fem.FemCable.between`), an integer >= 3 (two
+    ends and at least one free point), default 10.  ``damping_ratio`` (-) defaults to the
+    cable's; ``modal_damping`` are the ratios ``[zeta_x, zeta_y, zeta_z]`` of the diagonal
+    damping (2.35) along the cable frame (out-of-plane, longitudinal, in-plane), default 0.
+    """
+    if params is None:
+        return 0, zeta_cable, np.zeros(3)
+    if elastic:
+        raise ValueError(
+            "effects.fem_cable: cannot be combined with effects.cable_elasticity (choose one cable model)"
+        )
+    if pulleys:
+        raise ValueError(
+            "effects.fem_cable: cannot be combined with effects.pulley_kinematics (the finite-element "
+            "cable runs from the anchor point a_i; the point where it leaves a pulley moves)"
+        )
+    n = params.get("elements", 10)
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 3:
+        raise ValueError(
+            f"effects.fem_cable.elements: must be an integer >= 3 (mass points per cable including "
+            f"both ends), got {n!r}"
+        )
+    try:
+        zeta = float(params.get("damping_ratio", zeta_cable))
+    except (TypeError, ValueError):
+        raise ValueError("effects.fem_cable.damping_ratio: must be a number >= 0") from None
+    if not (math.isfinite(zeta) and zeta >= 0):
+        raise ValueError(f"effects.fem_cable.damping_ratio: must be >= 0, got {zeta}")
+    try:
+        modal = _vec(params.get("modal_damping", 0.0), (3,), "fem_cable.modal_damping")
+    except (TypeError, ValueError) as exc:
+        if "fem_cable" in str(exc):
+            raise
+        raise ValueError("effects.fem_cable.modal_damping: must be three numbers in [0, 1)") from None
+    if np.any(modal < 0) or np.any(modal >= 1):
+        raise ValueError(f"effects.fem_cable.modal_damping: ratios must be in [0, 1), got {modal.tolist()}")
+    return int(n), zeta, modal
 
 
 def _cov_from(params: dict[str, Any], n: int, key: str) -> FloatArray | None:
@@ -223,6 +317,9 @@ class PlantParams:
     ext_rise: FloatArray  # (k,) s, length of the cosine ramps at both ends (0: a step)
     sensors: PlantSensors
     effects: tuple[str, ...]
+    mu: float = 0.0  # linear density of the cables, kg/m
+    fem_elements: int = 0  # mass points per finite-element cable (both ends included), 0: no FEM
+    fem_modal_damping: FloatArray = field(default_factory=lambda: np.zeros(3))  # zeta_x, zeta_y, zeta_z
 
     @classmethod
     def from_robot(cls, robot: RobotConfig, rng: np.random.Generator | None = None) -> PlantParams:
@@ -320,6 +417,10 @@ class PlantParams:
         )
         if not (math.isfinite(zeta) and zeta >= 0):
             raise ValueError("effects.cable_elasticity.damping_ratio: must be >= 0")
+        fem = get("fem_cable")
+        fem_n, fem_zeta, fem_modal = _fem_effect(fem, ce is not None, use_pulleys, robot.cable.damping_ratio)
+        if fem is not None:
+            zeta = fem_zeta
 
         ev = (get("external_wrench") or {}).get("events", []) or []
         starts, ends, wr, rises = [], [], [], []
@@ -361,7 +462,7 @@ class PlantParams:
         )
         return cls(
             m=m,
-            cable_model="elastic" if ce is not None else "rigid",
+            cable_model="fem" if fem is not None else ("elastic" if ce is not None else "rigid"),
             pulleys=use_pulleys,
             mass=mass,
             inertia_c=Ic,
@@ -388,6 +489,9 @@ class PlantParams:
             ext_rise=np.asarray(rises, dtype=float),
             sensors=sensors,
             effects=tuple(sorted(eff)),
+            mu=robot.cable.linear_density,
+            fem_elements=fem_n,
+            fem_modal_damping=fem_modal,
         )
 
 
@@ -1005,6 +1109,427 @@ def _advance(
     return lost
 
 
+# --- finite-element cables ------------------------------------------------------------
+# per-cable outputs of the FEM step (``fout``): mean forces of the last internal step
+_FA, _FB, _FQ = 0, 3, 6  # force on the anchor (3), force on the platform (3), length force dV/dL
+_NFOUT = 7
+# statistics of the coupled step (``fstat``): coupling iterations, unconverged steps, cable
+# Newton failures
+_COUPLE_MAXIT = 30
+_COUPLE_TOL = 1e-12  # m: change of the end positions between coupling iterations
+
+
+@numba.njit(cache=True)
+def _fem_length_force(
+    x0: FloatArray, x1: FloatArray, rest0: FloatArray, rest1: FloatArray, fpar: FloatArray
+) -> float:
+    """``dV/dL`` (N) of a cable over a step, its segments scaled together with the free length.
+
+    The force conjugate to the free length ``L`` in the discrete-gradient step of
+    :func:`cdpr.cables._kernels.dg_step`: per segment the rest-length quotient of the strain
+    energy plus the axial dashpot's share, weighted by the segment's part of ``L`` -- the
+    same terms whose sum the kernel reports as the length work, so that the drum's work
+    ``-rho dV/dL dtheta`` is exactly the work the cable receives.  For ``x0 = x1`` and
+    ``rest0 = rest1`` it is the static ``dV/dL = -sum T_s (1 + eps_s/2) L_s / L`` (negative:
+    a taut cable pulls its drum).
+    """
+    n = x0.shape[0]
+    EA = fpar[kern.P_EA]
+    slack = fpar[kern.P_SLACK] > 0.5
+    cax = fpar[kern.P_CAX]
+    h = fpar[kern.P_H]
+    num = 0.0
+    den = 0.0
+    for s in range(n - 1):
+        a0 = x0[s + 1, 0] - x0[s, 0]
+        a1 = x0[s + 1, 1] - x0[s, 1]
+        a2 = x0[s + 1, 2] - x0[s, 2]
+        b0 = x1[s + 1, 0] - x1[s, 0]
+        b1 = x1[s + 1, 1] - x1[s, 1]
+        b2 = x1[s + 1, 2] - x1[s, 2]
+        l0 = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        l1 = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+        L0, L1 = rest0[s], rest1[s]
+        q = kern._rest_quotient(l0, l1, L0, L1, EA, slack)
+        Lbar = 0.5 * (L0 + L1)
+        if cax > 0.0:
+            u0, u1, u2 = a0 + b0, a1 + b1, a2 + b2
+            lm = 0.5 * math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+            lam = lm / Lbar
+            rate = (0.5 / lm) * (u0 * (b0 - a0) + u1 * (b1 - a1) + u2 * (b2 - a2))
+            erate = (rate - lam * (L1 - L0)) / (h * Lbar)
+            q -= cax * erate * lam
+        num += q * Lbar
+        den += Lbar
+    return num / den
+
+
+@numba.njit(cache=True)
+def _ext_wrench(t: float, ext: FloatArray, w: FloatArray) -> None:
+    """External wrench at time ``t`` (world, about the platform origin) into ``w`` (6,);
+    the events and cosine ramps of the ``external_wrench`` effect, as in :func:`_rhs`."""
+    for j in range(6):
+        w[j] = 0.0
+    for k in range(ext.shape[0]):
+        if ext[k, 0] <= t < ext[k, 1]:
+            scale = 1.0
+            rise = ext[k, 8]
+            if rise > 0.0:
+                edge = min(t - ext[k, 0], ext[k, 1] - t)
+                if edge < rise:
+                    scale = 0.5 - 0.5 * math.cos(math.pi * edge / rise)
+            for j in range(6):
+                w[j] += scale * ext[k, 2 + j]
+
+
+@numba.njit(cache=True)
+def _cross(a: FloatArray, b: FloatArray, out: FloatArray) -> None:
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@numba.njit(cache=True)
+def _advance_fem(
+    y: FloatArray,
+    t: float,
+    dt: float,
+    nsteps: int,
+    tau: FloatArray,
+    cab: FloatArray,
+    par: FloatArray,
+    sched: FloatArray,
+    ext: FloatArray,
+    sw: FloatArray,
+    out: FloatArray,
+    X: FloatArray,
+    V: FloatArray,
+    nmass: FloatArray,
+    rref: FloatArray,
+    Lref: FloatArray,
+    Cm: FloatArray,
+    wA: FloatArray,
+    wB: FloatArray,
+    fpar: FloatArray,
+    fout: FloatArray,
+    pred: FloatArray,
+    fstat: FloatArray,
+) -> None:
+    """Advance the plant with finite-element cables by ``nsteps`` implicit steps of ``dt``.
+
+    Every step is the implicit midpoint rule on the whole system -- platform, drums and the
+    lumped-mass cables (2.33)--(2.36) -- solved by a fixed-point (block Gauss--Seidel)
+    iteration on the end-of-step velocities of the platform and the drums:
+
+    1. from the iterate, the end-of-step platform pose (centre of mass ``r_c1 = r_c0 + dt
+       v_mid``, attitude ``R1 = R0 cay(dt Omega_mid)``, ``Omega`` in ``K_P``), the platform
+       points ``B_i1 = r_c1 + R1 (b_i - c)`` and the drum angles ``theta_1 = theta_0 + dt
+       omega_mid``, hence the free lengths ``L = L_0 - rho theta`` and the segments' rest
+       lengths (all scaled by ``L / L_ref``);
+    2. per cable one discrete-gradient step (:func:`cdpr.cables._kernels.dg_step`) with
+       the anchor fixed at ``a_i`` and the end at ``B_i1``: the mean force ``F_i`` on the
+       platform over the step and the length force ``Q_i = dV/dL`` (:func:`_fem_length_force`);
+    3. the platform's midpoint Newton--Euler equations about its centre of mass,
+       ``m (v_c1 - v_c0) = dt (m g + sum F_i + F_ext)``, ``I_c (Omega_1 - Omega_0) + dt
+       Omega_mid x I_c Omega_mid = dt M``, with every force's moment taken as ``(b - c) x
+       (R0^T + R1^T) F / 2`` -- for the Cayley update this makes the moment's work exactly
+       ``F . (B_1 - B_0)``, the support work of the cable step -- and the drums' midpoint
+       winch equations ``i_M (omega_1 - omega_0) = dt (tau - tau_f - k_M theta_mid + rho Q)``;
+
+    repeated until the end positions move less than ``_COUPLE_TOL``.  The energy exchanged
+    between the parts then cancels exactly: the platform receives ``F . dB``, the cable
+    ``-F . dB`` as support work, the drum ``rho Q dtheta`` and the cable ``Q dL = -rho Q
+    dtheta`` as length work, and the discrete-gradient step balances the cable's energy;
+    what remains is the coupling tolerance and round-off.  Stick/slip of the drums and the
+    friction direction are decided at the step start, as for the elastic cables, from the
+    static length force.  ``X, V`` (m, n, 3) are the node states, updated in place; ``pred``
+    (6 + m) the previous step's accelerations (the predictor of the iteration); ``fout``
+    (m, 7) receives the last step's mean end forces and length forces; ``fstat`` counts
+    coupling iterations, steps that missed the coupling tolerance, cable steps whose
+    Newton iteration missed its tolerance, and steps.
+    """
+    m = cab.shape[0]
+    n = X.shape[1]
+    fixed = par[_PFIXED] > 0.5
+    mass, g = par[_PMASS], par[_PG]
+    Ic = par[_PIC : _PIC + 9].reshape((3, 3)).copy()
+    c = par[_PCOM : _PCOM + 3].copy()
+    Icinv = np.linalg.inv(Ic)
+    weps = par[_PWEPS]
+    base = 13 + 2 * m
+    free = np.ones(n)
+    free[0] = 0.0
+    free[n - 1] = 0.0
+    fz = np.zeros((n, 3))
+    Kz = np.zeros((n, 3, 3))
+    drum = np.zeros(kern.N_DRUM)
+    dout = np.zeros(2)
+    sup = np.zeros((n, 3))
+    stats = np.zeros(kern.N_STATS)
+    Xt = np.empty((m, n, 3))
+    Vt = np.empty((m, n, 3))
+    rest0 = np.empty((m, n - 1))
+    rest1 = np.empty((m, n - 1))
+    bc = np.empty((m, 3))  # platform points about the CoM, K_P
+    bmax = 0.0
+    for i in range(m):
+        for k in range(3):
+            bc[i, k] = cab[i, _CB + k] - c[k]
+        bmax = max(bmax, math.sqrt(bc[i, 0] ** 2 + bc[i, 1] ** 2 + bc[i, 2] ** 2))
+    FB = np.zeros((m, 3))
+    FA = np.zeros((m, 3))
+    Q = np.zeros(m)
+    diss = np.zeros(m)
+    wext = np.zeros(6)
+    th0 = np.empty(m)
+    om0 = np.empty(m)
+    th1 = np.empty(m)
+    om1 = np.empty(m)
+    om1n = np.empty(m)
+    tf = np.zeros(m)
+    vc0 = np.empty(3)
+    vc1 = np.empty(3)
+    vc1n = np.empty(3)
+    Om0 = np.empty(3)
+    Om1 = np.empty(3)
+    Om1n = np.empty(3)
+    Omm = np.empty(3)
+    rc0 = np.empty(3)
+    rc1 = np.empty(3)
+    q1 = np.empty(4)
+    tmp = np.empty(3)
+    tmp2 = np.empty(3)
+    Fb = np.empty(3)
+    for step in range(nsteps):
+        fstat[3] += 1.0
+        ts = t + step * dt
+        tm = ts + 0.5 * dt
+        for i in range(m):
+            fpar[i, kern.P_H] = dt
+        # --- platform at the step start, about its centre of mass
+        R0 = _quat_to_R(y[3:7])
+        cw0 = R0 @ c
+        w0 = y[10:13]
+        _cross(w0, cw0, tmp)
+        for k in range(3):
+            rc0[k] = y[k] + cw0[k]
+            vc0[k] = y[7 + k] + tmp[k]
+        Om0[:] = R0.T @ w0
+        # --- drums: stick/slip decided at the step start (the static length force)
+        tau_c, tau_s = schedule_levels(ts, sched[:, 0], sched[:, 1], sched[:, 2], par[_PDRIFT])
+        for i in range(m):
+            rho = cab[i, _CRHO]
+            th0[i] = y[13 + i]
+            s0 = (cab[i, _CL0] - rho * th0[i]) / Lref[i]
+            for s in range(n - 1):
+                rest0[i, s] = rref[i, s] * s0
+            sw[1, i] = 0.0
+            sw[2, i] = 0.0
+            om = y[13 + m + i]
+            q0 = _fem_length_force(X[i], X[i], rest0[i], rest0[i], fpar[i])
+            drive = tau[i] + rho * q0 - cab[i, _CKM] * th0[i]
+            if abs(om) >= weps or tau_s == 0.0:
+                sw[2, i] = 1.0 if om > 0.0 else (-1.0 if om < 0.0 else 0.0)
+            elif abs(drive) <= tau_s:
+                sw[1, i] = 1.0
+                y[13 + m + i] = 0.0
+            else:  # break-away: friction at the static level against the drive
+                sw[2, i] = 1.0 if drive > 0.0 else -1.0
+            om0[i] = y[13 + m + i]
+        tau_c, tau_s = schedule_levels(tm, sched[:, 0], sched[:, 1], sched[:, 2], par[_PDRIFT])
+        _ext_wrench(tm, ext, wext)
+        # --- predictor: the previous step's accelerations
+        for k in range(3):
+            vc1[k] = vc0[k] + dt * pred[k]
+            Om1[k] = Om0[k] + dt * pred[3 + k]
+        for i in range(m):
+            om1[i] = 0.0 if sw[1, i] > 0.5 else om0[i] + dt * pred[6 + i]
+        if fixed:
+            for k in range(3):
+                vc1[k] = 0.0
+                Om1[k] = 0.0
+        converged = False
+        R1 = R0.copy()
+        for _it in range(_COUPLE_MAXIT):
+            fstat[0] += 1.0
+            # 1. end-of-step pose and drum angles from the iterate
+            for k in range(3):
+                rc1[k] = rc0[k] + 0.5 * dt * (vc0[k] + vc1[k])
+                Omm[k] = 0.5 * (Om0[k] + Om1[k])
+            if not fixed:
+                a0, a1, a2 = 0.5 * dt * Omm[0], 0.5 * dt * Omm[1], 0.5 * dt * Omm[2]
+                nq = 1.0 / math.sqrt(1.0 + a0 * a0 + a1 * a1 + a2 * a2)
+                w_, x_, y_, z_ = y[3], y[4], y[5], y[6]
+                q1[0] = (w_ - x_ * a0 - y_ * a1 - z_ * a2) * nq
+                q1[1] = (w_ * a0 + x_ + y_ * a2 - z_ * a1) * nq
+                q1[2] = (w_ * a1 - x_ * a2 + y_ + z_ * a0) * nq
+                q1[3] = (w_ * a2 + x_ * a1 - y_ * a0 + z_) * nq
+                R1 = _quat_to_R(q1)
+            # 2. one discrete-gradient step per cable to those ends
+            for i in range(m):
+                rho = cab[i, _CRHO]
+                th1[i] = th0[i] if sw[1, i] > 0.5 else th0[i] + 0.5 * dt * (om0[i] + om1[i])
+                s1 = (cab[i, _CL0] - rho * th1[i]) / Lref[i]
+                for s in range(n - 1):
+                    rest1[i, s] = rref[i, s] * s1
+                xt = Xt[i]
+                for j in range(n):
+                    for k in range(3):
+                        xt[j, k] = X[i, j, k]
+                for k in range(3):
+                    xt[0, k] = cab[i, _CA + k]
+                    if not fixed:
+                        xt[n - 1, k] = (
+                            rc1[k] + R1[k, 0] * bc[i, 0] + R1[k, 1] * bc[i, 1] + R1[k, 2] * bc[i, 2]
+                        )
+                kern.dg_step(X[i], V[i], xt, Vt[i], free, nmass[i], rest0[i], rest1[i], fpar[i], Cm[i],
+                             wA[i], wB[i], fz, Kz, drum, dout, sup, stats)  # fmt: skip
+                if stats[kern.S_OK] < 0.5:
+                    fstat[2] += 1.0
+                for k in range(3):
+                    FA[i, k] = -sup[0, k]
+                    FB[i, k] = -sup[n - 1, k]
+                diss[i] = stats[kern.S_DINT]
+                Q[i] = _fem_length_force(X[i], xt, rest0[i], rest1[i], fpar[i])
+            # 3. platform and drums from the mean forces
+            err = 0.0
+            if not fixed:
+                RbT = 0.5 * (R0.T + R1.T)
+                Mb = np.zeros(3)
+                F = np.zeros(3)
+                F[2] = -mass * g
+                for i in range(m):
+                    for k in range(3):
+                        F[k] += FB[i, k]
+                    Fb[:] = RbT @ FB[i]
+                    _cross(bc[i], Fb, tmp)
+                    Mb += tmp
+                # external wrench: the force at the origin (lever -c), the moment as it is
+                for k in range(3):
+                    F[k] += wext[k]
+                    tmp2[k] = wext[k]
+                Fb[:] = RbT @ tmp2
+                _cross(-c, Fb, tmp)
+                Mb += tmp
+                for k in range(3):
+                    tmp2[k] = wext[3 + k]
+                Mb += RbT @ tmp2
+                _cross(Omm, Ic @ Omm, tmp)
+                Lm = Ic @ Om0 + dt * (Mb - tmp)
+                Om1n[:] = Icinv @ Lm
+                for k in range(3):
+                    vc1n[k] = vc0[k] + dt / mass * F[k]
+                    err = max(err, 0.5 * dt * abs(vc1n[k] - vc1[k]))
+                    err = max(err, 0.5 * dt * bmax * abs(Om1n[k] - Om1[k]))
+            for i in range(m):
+                if sw[1, i] > 0.5:
+                    om1n[i] = 0.0
+                    continue
+                rho = cab[i, _CRHO]
+                omm = 0.5 * (om0[i] + om1[i])
+                tf[i] = _friction(omm, sw[2, i], par, tau_c, tau_s)
+                thm = 0.5 * (th0[i] + th1[i])
+                om1n[i] = om0[i] + dt / cab[i, _CJM] * (tau[i] - tf[i] - cab[i, _CKM] * thm + rho * Q[i])
+                err = max(err, 0.5 * dt * rho * abs(om1n[i] - om1[i]))
+            if not fixed:
+                for k in range(3):
+                    vc1[k] = vc1n[k]
+                    Om1[k] = Om1n[k]
+            for i in range(m):
+                om1[i] = om1n[i]
+            if err <= _COUPLE_TOL:
+                converged = True
+                break
+        if not converged:
+            fstat[1] += 1.0
+        # --- accept: platform (back to the origin and world rates), drums, cables, books
+        w_ext = 0.0
+        if not fixed:
+            for k in range(3):
+                rc1[k] = rc0[k] + 0.5 * dt * (vc0[k] + vc1[k])
+                Omm[k] = 0.5 * (Om0[k] + Om1[k])
+            a0, a1, a2 = 0.5 * dt * Omm[0], 0.5 * dt * Omm[1], 0.5 * dt * Omm[2]
+            nq = 1.0 / math.sqrt(1.0 + a0 * a0 + a1 * a1 + a2 * a2)
+            w_, x_, y_, z_ = y[3], y[4], y[5], y[6]
+            q1[0] = (w_ - x_ * a0 - y_ * a1 - z_ * a2) * nq
+            q1[1] = (w_ * a0 + x_ + y_ * a2 - z_ * a1) * nq
+            q1[2] = (w_ * a1 - x_ * a2 + y_ + z_ * a0) * nq
+            q1[3] = (w_ * a2 + x_ * a1 - y_ * a0 + z_) * nq
+            qn = math.sqrt(q1[0] ** 2 + q1[1] ** 2 + q1[2] ** 2 + q1[3] ** 2)
+            for k in range(4):
+                q1[k] /= qn
+            R1 = _quat_to_R(q1)
+            # work of the external wrench as the platform received it
+            RbT = 0.5 * (R0.T + R1.T)
+            for k in range(3):
+                tmp2[k] = wext[k]
+            Fb[:] = RbT @ tmp2
+            _cross(-c, Fb, tmp)
+            for k in range(3):
+                tmp2[k] = wext[3 + k]
+            Mx = RbT @ tmp2
+            for k in range(3):
+                w_ext += wext[k] * (rc1[k] - rc0[k]) + dt * Omm[k] * (tmp[k] + Mx[k])
+            cw1 = R1 @ c
+            w1 = R1 @ Om1
+            _cross(w1, cw1, tmp)
+            vold = y[7:13].copy()
+            for k in range(3):
+                y[k] = rc1[k] - cw1[k]
+                y[7 + k] = vc1[k] - tmp[k]
+                y[10 + k] = w1[k]
+            for k in range(4):
+                y[3 + k] = q1[k]
+            for k in range(6):
+                out[m + k] = (y[7 + k] - vold[k]) / dt
+            acc_c = (vc1[0] - vc0[0]) / dt, (vc1[1] - vc0[1]) / dt, (vc1[2] - vc0[2]) / dt
+            for k in range(3):
+                pred[k] = acc_c[k]
+                pred[3 + k] = (Om1[k] - Om0[k]) / dt
+        else:
+            for k in range(6):
+                out[m + k] = 0.0
+        p_motor = 0.0
+        p_fric = 0.0
+        p_damp = 0.0
+        for i in range(m):
+            if sw[1, i] > 0.5:
+                om1[i] = 0.0
+                th1[i] = th0[i]
+            else:
+                th1[i] = th0[i] + 0.5 * dt * (om0[i] + om1[i])
+            dth = th1[i] - th0[i]
+            p_motor += tau[i] * dth
+            p_fric += tf[i] * dth if sw[1, i] < 0.5 else 0.0
+            pred[6 + i] = (om1[i] - om0[i]) / dt
+            y[13 + i] = th1[i]
+            y[13 + m + i] = om1[i]
+            # a drum whose friction direction no longer matches its speed stopped in the step
+            if tau_s > 0.0 and sw[2, i] != 0.0 and om1[i] * sw[2, i] < 0.0:
+                p_fric += 0.5 * cab[i, _CJM] * om1[i] * om1[i]
+                y[13 + m + i] = 0.0
+            p_damp += diss[i]
+            for j in range(n):
+                for k in range(3):
+                    X[i, j, k] = Xt[i, j, k]
+                    V[i, j, k] = Vt[i, j, k]
+            if not fixed:  # the end node sits on the accepted platform point
+                for k in range(3):
+                    X[i, n - 1, k] = y[k] + (R1[k, 0] * cab[i, _CB] + R1[k, 1] * cab[i, _CB + 1]
+                                             + R1[k, 2] * cab[i, _CB + 2])  # fmt: skip
+            fb = math.sqrt(FB[i, 0] ** 2 + FB[i, 1] ** 2 + FB[i, 2] ** 2)
+            out[i] = fb
+            sw[0, i] = 1.0 if fb > 0.0 else 0.0
+            for k in range(3):
+                fout[i, _FA + k] = FA[i, k]
+                fout[i, _FB + k] = FB[i, k]
+            fout[i, _FQ] = Q[i]
+        y[base + 0] += p_motor
+        y[base + 1] += p_fric
+        y[base + 2] += p_damp
+        y[base + 3] += w_ext
+
+
 # ======================================================================================
 # the Python side
 # ======================================================================================
@@ -1059,6 +1584,13 @@ class EnergyReport:
     integrator is exact: motor work goes in, friction, cable damping and inelastic
     impacts go out, external wrenches do work on the platform, and winding a stretched
     cable carries strain energy onto the drum (``strain_wound``).
+
+    With finite-element cables ``strain`` is the cables' strain energy (2.33),
+    ``cable_kinetic`` the kinetic energy of their free nodes and ``cable_potential`` their
+    gravitational energy (zero at ``z = 0``, like ``potential``); both are in :attr:`stored`
+    (and 0 for the other cable models).  ``work_damping`` then holds the energy the
+    cables' dampers dissipated and ``strain_wound`` stays 0: the drum works against the
+    length force ``dV/dL`` itself.
     """
 
     kinetic: float
@@ -1071,11 +1603,20 @@ class EnergyReport:
     work_external: float
     strain_wound: float
     impacts: float
+    cable_kinetic: float = 0.0
+    cable_potential: float = 0.0
 
     @property
     def stored(self) -> float:
-        """Mechanical energy stored in the plant."""
-        return self.kinetic + self.potential + self.drums + self.strain
+        """Mechanical energy stored in the plant (the cables' nodes included)."""
+        return (
+            self.kinetic
+            + self.potential
+            + self.drums
+            + self.strain
+            + self.cable_kinetic
+            + self.cable_potential
+        )
 
     @property
     def balance(self) -> float:
@@ -1130,13 +1671,18 @@ class CommandChannel:
         return self._y.copy()
 
 
-def _equilibrium_tensions(robot: RobotConfig, params: PlantParams, pose: FloatArray) -> FloatArray:
+def _equilibrium_tensions(
+    robot: RobotConfig, params: PlantParams, pose: FloatArray, A: FloatArray | None = None
+) -> FloatArray:
     """Tensions that hold ``pose`` at rest against gravity, inside the robot's limits.
 
     Closed-form distribution (3.16) about a reference a quarter into the tension range,
-    falling back to a bounded least-squares solve when that leaves the limits.
+    falling back to a bounded least-squares solve when that leaves the limits.  ``A``
+    (6, m) replaces the structure matrix of the straight cables (the finite-element cables
+    pass the directions of their sagging ends).
     """
-    A = structure_matrix(pose, _true_robot(robot, params), "extended" if params.pulleys else "simplified")
+    if A is None:
+        A = structure_matrix(pose, _true_robot(robot, params), "extended" if params.pulleys else "simplified")
     R = rpy_to_matrix(pose[3:])
     cw = R @ params.com
     fg = np.array([0.0, 0.0, -params.mass * params.gravity])
@@ -1161,6 +1707,181 @@ def _true_robot(robot: RobotConfig, params: PlantParams) -> RobotConfig:
     if np.array_equal(params.a, robot.a):
         return robot
     return robot.replace(anchors=params.a.tolist())
+
+
+def _with_end_masses(p: PlantParams, l0: FloatArray) -> PlantParams:
+    """``p`` with the half-segment masses of the cables' platform ends on the platform.
+
+    Each finite-element cable's end point at ``b_i`` carries ``mu L_s / 2`` (kg,
+    :attr:`cdpr.cables.fem.FemCable.end_masses`), taken from the chord ``l0`` (m) at the
+    start pose; they are added as point masses at ``b_i`` (parallel-axis theorem).  The
+    anchor ends' halves rest on the fixed frame.
+    """
+    mB = p.mu * l0 / (2.0 * (p.fem_elements - 1))
+    mass = p.mass + float(mB.sum())
+    com = (p.mass * p.com + mB @ p.b) / mass
+
+    def shift(d: FloatArray) -> FloatArray:
+        return float(d @ d) * np.eye(3) - np.outer(d, d)
+
+    Ic = p.inertia_c + p.mass * shift(p.com - com)
+    for i in range(p.m):
+        Ic = Ic + mB[i] * shift(p.b[i] - com)
+    return replace(p, mass=mass, com=com, inertia_c=Ic)
+
+
+@dataclass(frozen=True)
+class FemCableState:
+    """State of the plant's finite-element cables (:attr:`Plant.fem_cables`), ``K_W``, SI units.
+
+    Attributes
+    ----------
+    positions, velocities : (m, n, 3) node positions (m) and velocities (m/s), node 0 at the
+        anchor ``a_i``, node ``n - 1`` at the platform point ``B_i``
+    anchor_force : (m, 3) force the cable exerts on its anchor, N (mean over the last
+        internal step; at the start, the static value)
+    platform_force : (m, 3) force the cable exerts on the platform at ``B_i``, N (likewise)
+    length_force : (m,) ``dV/dL`` in N, the force conjugate to the free length: the drum
+        feels the torque ``(r_D/n) dV/dL`` (negative: the cable pulls)
+    rest_lengths : (m, n - 1) unstretched segment lengths now, m
+    coupling_iterations : mean fixed-point iterations per internal step so far
+    unconverged : internal steps whose coupling iteration missed its tolerance, and cable
+        steps whose Newton iteration missed its tolerance (both 0 normally)
+    """
+
+    positions: FloatArray
+    velocities: FloatArray
+    anchor_force: FloatArray
+    platform_force: FloatArray
+    length_force: FloatArray
+    rest_lengths: FloatArray
+    coupling_iterations: float
+    unconverged: tuple[int, int]
+
+    @property
+    def anchor_tension(self) -> FloatArray:
+        """(m,) magnitude of :attr:`anchor_force`, N."""
+        out: FloatArray = np.linalg.norm(self.anchor_force, axis=1)
+        return out
+
+    @property
+    def platform_tension(self) -> FloatArray:
+        """(m,) magnitude of :attr:`platform_force`, N."""
+        out: FloatArray = np.linalg.norm(self.platform_force, axis=1)
+        return out
+
+
+class _FemCables:
+    """The arrays of the plant's finite-element cables (one :class:`FemCable` per cable).
+
+    Built at a static equilibrium: every cable at its sag equilibrium (2.33)--(2.36) with the
+    anchor at ``a_i`` and the end at the platform point ``B_i`` of the start pose, its
+    unstretched length chosen for the platform-end tension; with ``rebalance`` the tensions
+    are redistributed (3.16) with the directions of the sagging ends until the platform is
+    in equilibrium too.
+    """
+
+    def __init__(self, cables: list[FemCable], xs: list[FloatArray], tensions: FloatArray, rho: FloatArray,
+                 dt: float) -> None:  # fmt: skip
+        m = len(cables)
+        n = cables[0].n
+        self.cables = cables
+        self.X = np.ascontiguousarray(np.stack(xs))
+        self.V = np.zeros((m, n, 3))
+        self.nmass = np.stack([c.masses for c in cables])
+        self.rref = np.stack([c.rest for c in cables])
+        self.Lref = np.array([c.rest_length for c in cables])
+        self.L0 = self.Lref.copy()
+        self.Cm = np.ascontiguousarray(np.stack([c.damping_matrix for c in cables]))
+        w = [c._weights() for c in cables]
+        self.wA = np.stack([a for a, _ in w])
+        self.wB = np.stack([b for _, b in w])
+        self.fpar = np.stack([c._par(dt) for c in cables])
+        self.free = cables[0]._free()
+        self.fout = np.zeros((m, _NFOUT))
+        for i, (c, x) in enumerate(zip(cables, xs, strict=True)):
+            fa, fb = c.end_forces(x, np.zeros_like(x))
+            self.fout[i, _FA : _FA + 3] = fa
+            self.fout[i, _FB : _FB + 3] = fb
+            self.fout[i, _FQ] = _fem_length_force(x, x, c.rest, c.rest, self.fpar[i])
+        self.pred = np.zeros(6 + m)
+        self.fstat = np.zeros(4)
+        self.tensions0 = np.asarray(tensions, dtype=float).copy()
+        self.hold = -rho * self.fout[:, _FQ]
+
+    @classmethod
+    def build(
+        cls, robot: RobotConfig, p: PlantParams, pose: FloatArray, f0: FloatArray, *, rebalance: bool
+    ) -> _FemCables:
+        """The cables at the static equilibrium of ``pose`` with platform-end tensions ``f0`` (N)."""
+        m, ne = p.m, p.fem_elements
+        if np.any(f0 <= 0):
+            raise ValueError("tensions: the finite-element cables need start tensions > 0 N (a slack "
+                             "cable has no sag equilibrium)")  # fmt: skip
+        R = rpy_to_matrix(pose[3:])
+        Rb = p.b @ R.T
+        B = pose[:3] + Rb
+        grav = (0.0, 0.0, -p.gravity)
+        chords = np.linalg.norm(B - p.a, axis=1)
+        base = [
+            FemCable.between(p.a[i], B[i], ne, EA=p.EA, mu=p.mu, rest_length=float(chords[i]), gravity=grav)
+            for i in range(m)
+        ]
+        Ls = chords / (1.0 + f0 / p.EA)
+        xs: list[FloatArray | None] = [None] * m
+        cables: list[FemCable] = list(base)
+
+        def solve(i: int, T: float) -> None:
+            # Newton on the platform-end tension, dT/dL ~ -EA chord / L^2 (sag changes it little)
+            L = float(Ls[i])
+            for _ in range(60):
+                c = base[i].with_rest_length(L)
+                x = c.static_equilibrium(p.a[i], B[i], xs[i])
+                xs[i], cables[i] = x, c
+                err = float(c.tensions(x)[-1]) - T
+                if abs(err) <= 1e-11 * T:
+                    break
+                L += err * L * L / (p.EA * float(chords[i]))
+            else:
+                raise ValueError(f"cable {i}: no sag equilibrium with {T:.4g} N at the platform")
+            Ls[i] = L
+
+        f = np.asarray(f0, dtype=float).copy()
+        for i in range(m):
+            solve(i, float(f[i]))
+        for _ in range(20 if rebalance else 0):
+            # the tensions that balance the platform with the sagging ends' directions
+            U = np.empty((m, 3))
+            for i in range(m):
+                x = xs[i]
+                assert x is not None
+                fb = cables[i].end_forces(x, np.zeros_like(x))[1]
+                U[i] = fb / np.linalg.norm(fb)
+            A = np.vstack([U.T, np.cross(Rb, U).T])
+            f_new = _equilibrium_tensions(robot, p, pose, A)
+            done = float(np.abs(f_new - f).max()) <= 1e-11 * float(np.abs(f).max())
+            f = f_new
+            for i in range(m):
+                solve(i, float(f[i]))
+            if done:
+                break
+        else:
+            if rebalance:
+                raise ValueError("the start tensions of the finite-element cables did not converge")
+        zeta = p.fem_modal_damping
+        if np.any(zeta > 0):
+            cables = [c.with_modal_damping(zeta, x) for c, x in zip(cables, xs, strict=True) if x is not None]
+        dt = robot.sample_times.control
+        return cls(cables, [x for x in xs if x is not None], f, p.rho, dt)
+
+    def energy(self, L: FloatArray) -> tuple[float, float, float]:
+        """Kinetic, strain and gravitational energy (J) of all cables at free lengths ``L`` (m)."""
+        kin = el = gr = 0.0
+        for i in range(self.X.shape[0]):
+            rest = self.rref[i] * (L[i] / self.Lref[i])
+            k, e, g = kern.cable_energy(self.X[i], self.V[i], self.free, self.nmass[i], rest, self.fpar[i])
+            kin, el, gr = kin + k, el + e, gr + g
+        return kin, el, gr
 
 
 class Plant:
@@ -1203,6 +1924,8 @@ class Plant:
         model: Model = "extended" if p.pulleys else "simplified"
         true_robot = _true_robot(robot, p)
         l0 = cable_lengths(pose0, true_robot, model)
+        if p.cable_model == "fem":
+            self.params = p = _with_end_masses(p, l0)
         if tensions is None:
             f0 = _equilibrium_tensions(robot, p, pose0)
         else:
@@ -1212,6 +1935,11 @@ class Plant:
         elastic = p.cable_model == "elastic"
         # free (unstretched) lengths at theta = 0 so that the start tensions hold
         self._L0 = l0 * p.EA / (p.EA + f0) if elastic else l0.copy()
+        self._fem: _FemCables | None = None
+        if p.cable_model == "fem":
+            self._fem = _FemCables.build(robot, p, pose0, f0, rebalance=tensions is None)
+            f0 = self._fem.tensions0.copy()
+            self._L0 = self._fem.L0.copy()
         # what the drive believes: the length at the home pose with the nominal geometry
         self.home_lengths = cable_lengths(pose0, robot, "simplified")
         self._dt_control = robot.sample_times.control
@@ -1222,6 +1950,9 @@ class Plant:
         k0 = p.EA / self._L0
         md = p.inertia_motor / p.rho**2
         self._cdamp = 2.0 * p.damping_ratio * np.sqrt(k0 * md)
+        if self._fem is not None:
+            # the same damping as a Kelvin--Voigt dashpot on the strain rate: c_ax = c L (N s)
+            self._fem.fpar[:, kern.P_CAX] = self._cdamp * self._L0
         fr = p.friction
         st, sc, ss = fr.arrays()
         self._sched = np.column_stack([st, sc, ss])
@@ -1270,7 +2001,7 @@ class Plant:
     def _choose_dt(self, pose: FloatArray, f0: FloatArray) -> float:
         p = self.params
         Tc = self._dt_control
-        if p.cable_model != "elastic":
+        if p.cable_model == "rigid":
             return Tc
         L = cable_lengths(pose, _true_robot(self.robot, p), "extended" if p.pulleys else "simplified")
         k = p.EA / L
@@ -1290,7 +2021,13 @@ class Plant:
 
     @property
     def hold_torques(self) -> FloatArray:
-        """Motor torques (N m) that hold the start equilibrium: ``(r_D/n) f_0``."""
+        """Motor torques (N m) that hold the start equilibrium: ``(r_D/n) f_0``.
+
+        With finite-element cables ``-(r_D/n) dV/dL``, the length force of the sagging cable
+        at rest (between its anchor and platform-end tensions, see the module docstring).
+        """
+        if self._fem is not None:
+            return self._fem.hold.copy()
         return self.params.rho * self.tensions0
 
     # -- stepping ---------------------------------------------------------------------
@@ -1323,9 +2060,18 @@ class Plant:
                 raise ValueError(f"duration must be > 0, got {duration}")
             n = max(1, int(round(T / h)))
             h = T / n if internal_step is not None else h
-        lost = _advance(
-            self._y, self.t, h, n, tau, self._cab, self._par, self._sched, self._ext, self._sw, self._out
-        )
+        fem = self._fem
+        if fem is not None:
+            _advance_fem(
+                self._y, self.t, h, n, tau, self._cab, self._par, self._sched, self._ext, self._sw,
+                self._out, fem.X, fem.V, fem.nmass, fem.rref, fem.Lref, fem.Cm, fem.wA, fem.wB,
+                fem.fpar, fem.fout, fem.pred, fem.fstat,
+            )  # fmt: skip
+            lost = 0.0
+        else:
+            lost = _advance(
+                self._y, self.t, h, n, tau, self._cab, self._par, self._sched, self._ext, self._sw, self._out
+            )
         self._impacts += lost
         self._tau = tau
         self.t += n * h
@@ -1358,6 +2104,45 @@ class Plant:
     def _check_axis(self, axis: int) -> None:
         if not 0 <= axis < self.params.m:
             raise ValueError(f"axis must be in [0, {self.params.m}), got {axis}")
+
+    # -- finite-element cables ----------------------------------------------------------
+    @property
+    def fem_cables(self) -> FemCableState | None:
+        """The finite-element cables' nodes and end forces, or ``None`` for the other cable models."""
+        fem = self._fem
+        if fem is None:
+            return None
+        L = self._cab[:, _CL0] - self.params.rho * self._y[13 : 13 + self.params.m]
+        nsteps = max(1.0, float(fem.fstat[3]))
+        return FemCableState(
+            positions=fem.X.copy(),
+            velocities=fem.V.copy(),
+            anchor_force=fem.fout[:, _FA : _FA + 3].copy(),
+            platform_force=fem.fout[:, _FB : _FB + 3].copy(),
+            length_force=fem.fout[:, _FQ].copy(),
+            rest_lengths=fem.rref * (L / fem.Lref)[:, None],
+            coupling_iterations=float(fem.fstat[0]) / nsteps,
+            unconverged=(int(fem.fstat[1]), int(fem.fstat[2])),
+        )
+
+    def kick_cable(self, axis: int, velocity: npt.ArrayLike) -> None:
+        """Add ``velocity`` (m/s, ``K_W``; (3,) or (n - 2, 3)) to the free nodes of FEM cable ``axis``.
+
+        A tap on the cable (to excite its modes); the kinetic energy it adds is booked as
+        external work.  Only for the ``fem`` cable model.
+        """
+        self._check_axis(axis)
+        fem = self._fem
+        if fem is None:
+            raise ValueError("kick_cable needs the finite-element cables (effect fem_cable)")
+        n = fem.X.shape[1]
+        dv = np.broadcast_to(np.asarray(velocity, dtype=float), (n - 2, 3))
+        if not np.all(np.isfinite(dv)):
+            raise ValueError("velocity must be finite")
+        mj = fem.nmass[axis, 1:-1, None]
+        v = fem.V[axis, 1:-1]
+        self._y[13 + 2 * self.params.m + 3] += float(np.sum(0.5 * mj * ((v + dv) ** 2 - v**2)))
+        fem.V[axis, 1:-1] = v + dv
 
     # -- state and sensors ------------------------------------------------------------
     @property
@@ -1434,10 +2219,13 @@ class Plant:
         om = y[13 + m : 13 + 2 * m]
         drums = 0.5 * float(np.sum(p.inertia_motor * om**2))
         strain = 0.0
+        cable_kin = cable_pot = 0.0
         if p.cable_model == "elastic":
             L = self._L0 - p.rho * y[13 : 13 + m]
             s = np.maximum(l - L, 0.0)
             strain = float(np.sum(0.5 * p.EA * s**2 / L))
+        elif self._fem is not None:
+            cable_kin, strain, cable_pot = self._fem.energy(self._cab[:, _CL0] - p.rho * y[13 : 13 + m])
         w = y[13 + 2 * m :]
         return EnergyReport(
             kinetic=kin,
@@ -1450,6 +2238,8 @@ class Plant:
             work_external=float(w[3]),
             strain_wound=float(w[4]),
             impacts=self._impacts,
+            cable_kinetic=cable_kin,
+            cable_potential=cable_pot,
         )
 
 

@@ -60,7 +60,9 @@ mean forces and iterates on the end positions (a fixed point, 3--4 iterations):
 the cable's support work is then exactly the platform's, and the coupled system keeps
 the energy balance of its parts.  Holding the forces of the previous step instead (a
 staggered, explicit coupling) pumps energy into the platform--cable mode at every
-step size (measured: 2 kJ in 10 s for a 500 kg mass at 1 ms).
+step size (measured: 2 kJ in 10 s for a 500 kg mass at 1 ms).  The plant's ``fem``
+cable model (:mod:`cdpr.plant`) runs this coupling for the whole robot, compiled: it
+calls the kernel behind :meth:`FemStepper.try_step` directly.
 """
 
 from __future__ import annotations
