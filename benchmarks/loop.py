@@ -3,14 +3,19 @@
 Runs the service on the simulated MiCaRoSi (loop at ``--rate`` Hz in its own process,
 REST through uvicorn on 127.0.0.1, zenoh on loopback) for ``--seconds`` while two zenoh
 subscribers take the state and a client sends ``--rest`` REST requests per second, and
-the platform follows a circle like (4.33) (posted and started over REST).  Prints the
+the platform follows a circle like (4.33) (posted and started over REST), with the
+operator console attached (``python -m console`` on zenoh and REST, as ``cdpr serve``
+starts it) and, when Debian's chromium is there, a headless browser showing it.  The
+loop runs ``SCHED_FIFO`` at ``--realtime`` (as ``cdpr serve`` does; 0: normal
+scheduling, to compare).  Prints the
 cycle lateness (start minus deadline) median / p99 / max, the overrun count and share,
 the compute time per cycle median / p99, the loop process's memory growth, and, as the
 baseline in the same run, the lateness of the same loop before the load starts
 (``--baseline`` seconds, no subscribers, no requests).  Target: p99 lateness <= 200 us
 and <= 0.1 % overruns.
 
-Run: ``python benchmarks/loop.py [--seconds 60] [--rate 1000] [--rest 50]``
+Run: ``python benchmarks/loop.py [--seconds 60] [--rate 1000] [--rest 50] [--realtime 50]
+[--no-console] [--no-browser]``
 """
 
 from __future__ import annotations
@@ -18,12 +23,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing as mp
 import os
+import shutil
 import socket
 import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,6 +47,20 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _requester(url: str, rate: float, count: Any, stop_file: Path) -> None:
+    """``GET /state`` at ``rate`` per second until ``stop_file`` exists (own process)."""
+    import httpx
+
+    with httpx.Client(base_url=url, timeout=10.0) as client:
+        period = 1.0 / rate
+        nxt = time.monotonic()
+        while not stop_file.exists():
+            client.get("/state").raise_for_status()
+            count.value += 1
+            nxt += period
+            time.sleep(max(0.0, nxt - time.monotonic()))
+
+
 def _stats(t: np.ndarray) -> str:
     return f"median {np.median(t):7.1f} us  p99 {np.percentile(t, 99):7.1f} us  max {t.max():8.1f} us"
 
@@ -49,6 +71,9 @@ def main() -> None:
     ap.add_argument("--baseline", type=float, default=5.0)
     ap.add_argument("--rate", type=float, default=1000.0)
     ap.add_argument("--rest", type=float, default=50.0, help="REST requests per second")
+    ap.add_argument("--realtime", type=int, default=50, help="SCHED_FIFO priority of the loop (0: off)")
+    ap.add_argument("--no-console", action="store_true", help="without the operator console")
+    ap.add_argument("--no-browser", action="store_true", help="console without a browser showing it")
     args = ap.parse_args()
 
     import httpx
@@ -65,7 +90,8 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp())
     token, _ = load_or_create_token(tmp / "token")
     zport = _free_port()
-    svc = Service(robot, ServiceConfig(rate_hz=args.rate, bus=BusConfig(listen=(f"tcp/127.0.0.1:{zport}",))))
+    svc = Service(robot, ServiceConfig(rate_hz=args.rate, bus=BusConfig(listen=(f"tcp/127.0.0.1:{zport}",)),
+                                       realtime_priority=args.realtime))  # fmt: skip
     svc.start()
     sock = bind("127.0.0.1", 0)
     port = sock.getsockname()[1]
@@ -77,6 +103,28 @@ def main() -> None:
     auth = {"Authorization": f"Bearer {token}"}
     pid = svc.loop.process.pid
     assert pid is not None
+    sched = next((e for e in list(svc.events) if e.get("kind") == "scheduling"), {"reason": "unknown"})
+    console = browser = pw = None
+    attached = "no console"
+    if not args.no_console:
+        from server.serve import start_console
+
+        console, where = start_console(url, f"tcp/127.0.0.1:{zport}", 0, token)
+        if console is None:
+            raise SystemExit(f"the console did not start: {where}")
+        attached = f"console at {where}"
+        chromium = os.environ.get("CDPR_CHROMIUM") or shutil.which("chromium")
+        if chromium and not args.no_browser:
+            from playwright.sync_api import sync_playwright
+
+            pw = sync_playwright().start()
+            flags = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+            browser = pw.chromium.launch(executable_path=chromium, headless=True, args=flags)
+            page = browser.new_page(viewport={"width": 1280, "height": 720})
+            page.goto(where)
+            page.get_by_role("button", name="E-STOP").wait_for(timeout=60_000)
+            attached += " with a headless chromium showing it"
+        time.sleep(5.0)  # workspace surface, first frames
     time.sleep(2.0)  # settle
     ring = svc.loop.ring
     # --- baseline: the loop alone -------------------------------------------------------
@@ -104,19 +152,12 @@ def main() -> None:
         z.declare_subscriber(key, lambda s, k=k: counts.__setitem__(k, counts[k] + 1))
         for k, z in enumerate(zs)
     ]
-    stop = threading.Event()
-    n_req = [0]
-
-    def requester() -> None:
-        period = 1.0 / args.rest
-        nxt = time.monotonic()
-        while not stop.is_set():
-            client.get("/state")
-            n_req[0] += 1
-            nxt += period
-            time.sleep(max(0.0, nxt - time.monotonic()))
-
-    rq = threading.Thread(target=requester, daemon=True)
+    stop_file = tmp / "stop-requests"
+    # the REST client is a process of its own, as a real client is: in this process it
+    # would share the interpreter lock with uvicorn and the zenoh callbacks
+    spawn = mp.get_context("spawn")
+    n_req = spawn.Value("l", 0)
+    rq = spawn.Process(target=_requester, args=(url, args.rest, n_req, stop_file), daemon=True)
     mem0 = _rss_mb(pid)
     client.post(f"/trajectories/{tid}/start", headers=auth).raise_for_status()
     rq.start()
@@ -127,7 +168,7 @@ def main() -> None:
         time.sleep(1.0)
         d, n = ring.read(n)
         chunks.append(d)
-    stop.set()
+    stop_file.touch()
     rq.join(5)
     mem1 = _rss_mb(pid)
     state = client.get("/state").json()
@@ -135,6 +176,13 @@ def main() -> None:
         sub.undeclare()
     for z in zs:
         z.close()
+    if browser is not None:
+        browser.close()
+    if pw is not None:
+        pw.stop()
+    if console is not None:
+        console.terminate()
+        console.wait(10)
     server.should_exit = True
     th.join(10)
     sock.close()
@@ -144,9 +192,11 @@ def main() -> None:
     period_us = 1e6 / args.rate
     over = int(np.sum(late + comp > period_us))
     print(f"loop at {args.rate:g} Hz, {args.seconds:g} s under load: {load.shape[0]} cycles, "
-          f"{counts[0]} + {counts[1]} zenoh samples, {n_req[0]} REST requests")  # fmt: skip
+          f"{counts[0]} + {counts[1]} zenoh samples, {n_req.value} REST requests "
+          f"({n_req.value / args.seconds:.0f}/s), {attached}")  # fmt: skip
+    print(f"scheduling {sched['reason']}")
     print(f"lateness  under load  {_stats(late)}")
-    print(f"lateness  baseline    {_stats(base[:, 0])}  ({base.shape[0]} cycles, loop alone)")
+    print(f"lateness  baseline    {_stats(base[:, 0])}  ({base.shape[0]} cycles, no subscribers or requests)")
     print(f"compute   under load  median {np.median(comp):7.1f} us  p99 {np.percentile(comp, 99):7.1f} us")
     bc = base[:, 1]
     print(f"compute   baseline    median {np.median(bc):7.1f} us  p99 {np.percentile(bc, 99):7.1f} us")

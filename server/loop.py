@@ -26,6 +26,16 @@ holding, nothing commanded) -> ``active`` (commands flow) -> ``fault`` (a ``stop
 violation: drives deactivated, holding, until ``reset_fault``) ; ``stopped`` at the end.
 A ``hold`` violation keeps ``active`` and holds the present pose.
 
+Real-time scheduling (``LoopConfig.realtime_priority``, ``cpus``): after the warm-up the
+loop process asks Linux for ``SCHED_FIFO`` at that priority (as ros2_control's
+``thread_priority``; it needs root or ``CAP_SYS_NICE``, else it stays ``SCHED_OTHER``
+and says why in its ``scheduling`` event), optionally pins itself to ``cpus``, collects
+and freezes the garbage collector's objects and then collects only the youngest
+generation, in the slack after a cycle's work.  On this 2-core machine a fixed-priority
+loop is what keeps REST, zenoh, the console and other processes from delaying its
+wake-ups (see ``benchmarks/loop.py``).  Linux's real-time throttling (95 % of each
+second by default) keeps a runaway loop from locking the machine.
+
 The loop dies with its parent (``PR_SET_PDEATHSIG`` on Linux; a parent check every 100
 cycles elsewhere): the drives are stopped and the recording closed on the way out.
 """
@@ -34,8 +44,10 @@ from __future__ import annotations
 
 import ctypes
 import enum
+import gc
 import math
 import multiprocessing as mp
+import os
 import signal
 import sys
 import threading
@@ -52,7 +64,15 @@ from cdpr.config import RobotConfig
 from cdpr.rotations import rpy_to_matrix
 from cdpr.types import FloatArray
 
-__all__ = ["Lifecycle", "LoopConfig", "StateBlock", "TimingRing", "LoopProcess", "MODE_CODES"]
+__all__ = [
+    "Lifecycle",
+    "LoopConfig",
+    "StateBlock",
+    "TimingRing",
+    "LoopProcess",
+    "MODE_CODES",
+    "realtime_scheduling",
+]
 
 
 class Lifecycle(enum.IntEnum):
@@ -78,7 +98,9 @@ class LoopConfig:
     or ``"canopen"`` (:func:`drivers.factory.make_drive`); ``record`` a recording path or
     ``None``; ``spin_us`` the busy-wait before each deadline; ``activate`` go ``active``
     at once (else start ``inactive``); ``gains`` a :class:`controllers.stack.StackGains`
-    or ``None`` for the defaults; ``seed`` of the simulated plant.
+    or ``None`` for the defaults; ``seed`` of the simulated plant; ``realtime_priority``
+    the ``SCHED_FIFO`` priority (1..98; 0: normal scheduling) and ``cpus`` the CPUs the
+    loop may run on (``None``: all), see :func:`realtime_scheduling`.
     """
 
     robot: dict[str, Any]
@@ -91,6 +113,42 @@ class LoopConfig:
     seed: int = 0
     supervisor: Any = None
     extra: dict[str, Any] = field(default_factory=dict)
+    realtime_priority: int = 0
+    cpus: tuple[int, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if not 0 <= int(self.realtime_priority) <= 98:
+            raise ValueError(f"realtime priority: must be 0 (off) or 1..98, got {self.realtime_priority}")
+        if self.cpus is not None:
+            have = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+            bad = [c for c in self.cpus if c not in have]
+            if not self.cpus or bad:
+                raise ValueError(f"cpus: {list(self.cpus)} are not all available CPUs (available: {have})")
+
+
+def realtime_scheduling(priority: int, cpus: tuple[int, ...] | None = None) -> dict[str, Any]:
+    """Put the calling process on ``SCHED_FIFO`` at ``priority`` and pin it to ``cpus``.
+
+    Returns what it got: ``policy`` (``"SCHED_FIFO"`` or ``"SCHED_OTHER"``), ``priority``,
+    ``cpus`` and a ``reason`` when a request was refused (no privilege, not Linux).  It
+    never raises: a loop without real-time priority still runs, only later.
+    """
+    got: dict[str, Any] = {"policy": "SCHED_OTHER", "priority": 0, "reason": ""}
+    reasons = []
+    if cpus is not None:
+        try:
+            os.sched_setaffinity(0, cpus)
+        except (AttributeError, OSError) as exc:
+            reasons.append(f"affinity {list(cpus)} refused ({exc})")
+    if priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            got.update(policy="SCHED_FIFO", priority=priority)
+        except (AttributeError, OSError) as exc:
+            reasons.append(f"SCHED_FIFO {priority} refused ({exc}): needs root or CAP_SYS_NICE")
+    got["cpus"] = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    got["reason"] = "; ".join(reasons)
+    return got
 
 
 class StateBlock:
@@ -338,8 +396,16 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
         lifecycle = Lifecycle.ACTIVE
         emit("lifecycle", state="active", reason="activated at start")
 
+    sched = realtime_scheduling(int(cfg.realtime_priority), cfg.cpus)
+    emit("scheduling", **{**sched, "reason": sched["reason"] or f"{sched['policy']} on CPUs {sched['cpus']}"})
+    # the warm-up's garbage is collected now and the survivors frozen out of later
+    # collections; from here only the youngest generation is collected, in a cycle's slack
+    gc.collect()
+    gc.freeze()
+    gc.disable()
     period = int(round(1e9 / cfg.rate_hz))
     spin = int(cfg.spin_us * 1e3)
+    gc_slack = spin + 200_000  # ns left before the next deadline's spin
     overruns = missed = 0
     t_start = time.perf_counter_ns()
     deadline = t_start + period
@@ -576,6 +642,10 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
                 if behind > 0:
                     missed += int(behind)
                     deadline += int(behind) * period
+            elif k % 50 == 0 and deadline - end > gc_slack:
+                # only in a cycle with time to spare; the frozen objects are never scanned,
+                # so even the oldest generation holds only what the loop made since
+                gc.collect(2 if k % 5000 == 0 else 1 if k % 500 == 0 else 0)
             if k - last_parent_check >= 100:
                 last_parent_check = k
                 parent = mp.parent_process()

@@ -74,7 +74,9 @@ class ServiceConfig:
     zenoh/websocket state rate (<= ``rate_hz``); ``record_dir`` where runs are recorded
     (``None``: no recording); ``activate`` go active at start (default: with the
     simulated drive only); ``bus`` zenoh settings or ``None`` for no zenoh; ``supervisor``
-    the supervisor's thresholds (default :class:`~server.supervisor.SupervisorLimits`).
+    the supervisor's thresholds (default :class:`~server.supervisor.SupervisorLimits`);
+    ``realtime_priority`` and ``cpus`` the loop process's ``SCHED_FIFO`` priority (0: off)
+    and CPU set (:func:`server.loop.realtime_scheduling`).
     """
 
     rate_hz: float = 1000.0
@@ -86,6 +88,8 @@ class ServiceConfig:
     seed: int = 0
     spin_us: float = 300.0
     supervisor: SupervisorLimits | None = None
+    realtime_priority: int = 0
+    cpus: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 10000.0):
@@ -126,6 +130,7 @@ class Service:
                 robot=robot.model_dump(mode="json"), rate_hz=cfg.rate_hz, drive=cfg.drive,
                 record=None if self.recording is None else str(self.recording), spin_us=cfg.spin_us,
                 activate=activate, gains=self.gains, seed=cfg.seed, supervisor=cfg.supervisor,
+                realtime_priority=cfg.realtime_priority, cpus=cfg.cpus,
             )
         )  # fmt: skip
         self.bus: Bus | None = None
