@@ -10,7 +10,8 @@
                                ``--can-channel``, ``--can-bitrate`` (``drivers.factory``)
 ``cdpr sweep``                 a campaign (grid / Monte-Carlo) over a scenario's parameters,
                                local process pool or Ray (``scenarios.campaign``)
-``cdpr serve``                 the service (``server.serve``)
+``cdpr serve``                 the service (``server.serve``); starts the console too
+``cdpr console``               the viser operator console of a running service (``console.app``)
 
 Every command takes ``--json`` and then prints one JSON object on stdout.  Errors
 go to stderr with exit code 2 (bad input) or 1 (a computation that did not succeed,
@@ -470,6 +471,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_sweep(sub)
     add_serve(sub)
+    from console.app import add_parser as add_console  # the console's own options; it never imports server
+
+    add_console(sub)
     return p
 
 

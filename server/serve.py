@@ -5,6 +5,12 @@ Prints, on lines of their own, ``REST: http://<host>:<port>``, ``Console: ...`` 
 then serves until Ctrl-C (SIGINT) or SIGTERM, and shuts down in order: REST stops
 accepting, the loop stops the drives and closes the recording, zenoh closes, the port
 is released.
+
+The operator console (``cdpr console``, :mod:`console.app`) is started by default as a
+process of its own (``python -m console``, never imported here: it talks to the service
+only over REST and zenoh), on ``--console-port``, with the token in its environment;
+``Console: http://127.0.0.1:<port>`` is the address it reports.  It dies with the
+service; ``--no-console`` leaves it out.
 """
 
 from __future__ import annotations
@@ -12,24 +18,93 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
+import queue
 import signal
 import socket
+import subprocess
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_parser", "run_service", "bind"]
+__all__ = ["add_parser", "run_service", "bind", "start_console"]
 
 
 def bind(host: str, port: int) -> socket.socket:
-    """A listening TCP socket on ``host:port`` (``port`` 0: a free one)."""
+    """A listening TCP socket on ``host:port`` (``port`` 0: a free one).
+
+    The protocol is given explicitly: asyncio turns Nagle's algorithm off (TCP_NODELAY)
+    only on sockets whose ``proto`` is ``IPPROTO_TCP``, and with it on, every response
+    written in two parts waited for the client's delayed ACK -- 40 ms per request.
+    """
     fam = socket.AF_INET6 if ":" in host else socket.AF_INET
-    s = socket.socket(fam, socket.SOCK_STREAM)
+    s = socket.socket(fam, socket.SOCK_STREAM, socket.IPPROTO_TCP)
     s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     s.bind((host, port))
     s.listen(128)
     s.setblocking(False)
     return s
+
+
+def start_console(api: str, zenoh: str | None, port: int, token: str, timeout: float = 60.0
+                  ) -> tuple[subprocess.Popen[str] | None, str]:  # fmt: skip
+    """Start the console process on ``port`` for the service at ``api`` (zenoh endpoint
+    ``zenoh`` or ``None``); returns the process and its address, or ``None`` and why not.
+    A daemon thread reads its output: the address line, then the rest (to stderr)."""
+    cmd = [sys.executable, "-m", "console", "--api", api, "--connect", zenoh or "none", "--port", str(port),
+           "--wait", "120", "--exit-with-parent"]  # fmt: skip
+    env = {**os.environ, "CDPR_TOKEN": token}
+    try:
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
+    except OSError as exc:
+        return None, f"failed to start ({exc})"
+    found: queue.Queue[str] = queue.Queue()
+
+    def read() -> None:
+        for line in proc.stdout or ():
+            if line.startswith("Console: http"):
+                found.put(line.split(" ", 1)[1].strip())
+            else:
+                print(f"console: {line}", end="", file=sys.stderr, flush=True)
+        found.put("")
+
+    threading.Thread(target=read, name="console-output", daemon=True).start()
+    try:
+        where = found.get(timeout=timeout)
+    except queue.Empty:
+        where = ""
+    if where:
+        return proc, where
+    proc.kill()
+    return None, f"failed to start (exit code {proc.wait()}; see its messages above)"
+
+
+def _cpus(text: str | None) -> tuple[int, ...] | None:
+    """``--cpus 1`` or ``--cpus 0,1`` as a tuple (``None``: all CPUs)."""
+    if text is None:
+        return None
+    try:
+        return tuple(int(c) for c in text.split(","))
+    except ValueError:
+        raise ValueError(
+            f"--cpus: expected CPU numbers separated by commas (e.g. 0,1), got {text!r}"
+        ) from None
+
+
+def _scheduling(svc: Any, timeout: float = 2.0) -> str:
+    """What the loop process got from the scheduler (its ``scheduling`` event)."""
+    import time
+
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        for ev in list(svc.events):
+            if ev.get("kind") == "scheduling":
+                got = f"{ev['policy']}" + (f" priority {ev['priority']}" if ev["priority"] else "")
+                cpus = ",".join(str(c) for c in ev["cpus"])
+                refused = f"; {ev['reason']}" if "refused" in ev["reason"] else ""
+                return f"{got} on CPUs {cpus}{refused}"
+        time.sleep(0.05)
+    return "scheduling unknown (no report from the loop)"
 
 
 def default_state_dir() -> Path:
@@ -55,17 +130,23 @@ def run_service(args: argparse.Namespace, out: Any = None) -> int:
     record_dir = args.record_dir if args.record else None
     svc = Service(
         robot, ServiceConfig(rate_hz=args.rate, drive=args.drive, record_dir=record_dir, bus=bus,
-                             state_hz=min(args.state_rate, args.rate)),
+                             state_hz=min(args.state_rate, args.rate),
+                             realtime_priority=args.realtime, cpus=_cpus(args.cpus)),
     )  # fmt: skip
     sock = bind(args.host, args.port)
     host, port = sock.getsockname()[:2]
+    console: subprocess.Popen[str] | None = None
     try:
         svc.start()
         app = create_app(svc, token)
         config = uvicorn.Config(app, log_level="warning", lifespan="off")
         server = uvicorn.Server(config)
+        if not args.no_console:
+            local = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+            zen = None if bus is None else f"tcp/127.0.0.1:{args.zenoh_port}"
+            console, where = start_console(f"http://{local}:{port}", zen, args.console_port, token)
         print(f"REST: http://{host}:{port}  (docs: http://{host}:{port}/docs)", file=out, flush=True)
-        print("Console: disabled -- the viser console is not part of this build yet", file=out, flush=True)
+        print(f"Console: {'off (--no-console)' if args.no_console else where}", file=out, flush=True)
         if created:
             print(f"Token: {token}  (stored in {token_path}, mode 0600; shown once)", file=out, flush=True)
         else:
@@ -74,6 +155,7 @@ def run_service(args: argparse.Namespace, out: Any = None) -> int:
             print(f"zenoh: cdpr/{robot.name}/state on tcp/127.0.0.1:{args.zenoh_port}", file=out, flush=True)
         if svc.recording is not None:
             print(f"Recording: {svc.recording}", file=out, flush=True)
+        print(f"Loop: {args.rate:g} Hz, {_scheduling(svc)}", file=out, flush=True)
         signal.signal(signal.SIGTERM, lambda *_: setattr(server, "should_exit", True))
         try:
             asyncio.run(server.serve(sockets=[sock]))
@@ -81,6 +163,12 @@ def run_service(args: argparse.Namespace, out: Any = None) -> int:
             pass
     finally:
         sock.close()
+        if console is not None:
+            console.terminate()
+            try:
+                console.wait(10)
+            except subprocess.TimeoutExpired:
+                console.kill()
         svc.close()
         print("stopped: drives stopped, recording closed, port released", file=out, flush=True)
     return 0
@@ -99,6 +187,16 @@ def add_parser(sub: Any) -> None:
     ps.add_argument("--zenoh-connect", action="append", help="zenoh endpoint to connect to (repeatable)")
     ps.add_argument("--no-zenoh", action="store_true", help="do not open a zenoh session")
     ps.add_argument("--no-console", action="store_true", help="do not start the viser console")
+    ps.add_argument(
+        "--realtime",
+        type=int,
+        default=50,
+        metavar="PRIO",
+        help="SCHED_FIFO priority of the loop process, 1..98 (0: normal scheduling; "
+        "needs root or CAP_SYS_NICE, else it runs without and says so; default 50)",
+    )
+    ps.add_argument("--cpus", default=None, help="CPUs the loop may run on, e.g. 1 or 0,1 (default: all)")
+    ps.add_argument("--console-port", type=int, default=8080, help="console port (0: any free port)")
     ps.add_argument("--record", action="store_true", help="record the run (see docs/recording-format.md)")
     ps.add_argument("--record-dir", default="recordings", help="directory of the recordings")
     ps.set_defaults(func=lambda args, con: run_service(args))

@@ -478,3 +478,32 @@ def test_compare_grid_one_subprocess() -> None:
     assert r.returncode == 2
     assert "--grid" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_the_service_socket_turns_nagle_off_on_every_connection() -> None:
+    """``cdpr serve`` hands uvicorn its own listening socket; asyncio sets TCP_NODELAY on
+    accepted connections only when that socket's protocol is IPPROTO_TCP.  Without it each
+    REST response waited for the client's delayed ACK (measured: 44 ms per GET, 1.9 ms with)."""
+    import asyncio
+    import socket
+
+    from server.serve import bind
+
+    async def check() -> int:
+        sock = bind("127.0.0.1", 0)
+        seen: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+
+        def on_connect(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            conn = writer.get_extra_info("socket")
+            seen.set_result(conn.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY))
+            writer.close()
+
+        server = await asyncio.start_server(on_connect, sock=sock)
+        _, w = await asyncio.open_connection(*sock.getsockname()[:2])
+        value = await asyncio.wait_for(seen, 10)
+        w.close()
+        server.close()
+        await server.wait_closed()
+        return value
+
+    assert asyncio.run(check()) != 0

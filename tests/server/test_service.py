@@ -25,7 +25,7 @@ from cdpr.recording import read_recording
 from cdpr.telemetry import decode
 from server.api import create_app
 from server.bus import BusConfig
-from server.loop import Lifecycle
+from server.loop import Lifecycle, LoopConfig
 from server.serve import bind
 from server.service import Service, ServiceConfig, load_or_create_token
 from server.supervisor import SupervisorLimits
@@ -74,6 +74,7 @@ def _service(tmp: Path) -> Iterator[Running]:
             bus=BusConfig(listen=(f"tcp/127.0.0.1:{zport}",)),
             # a loaded 2-core test machine overruns now and then: only a real burst counts
             supervisor=SupervisorLimits(overrun_burst=200),
+            realtime_priority=50,  # as cdpr serve
         ),
     )
     svc.start()
@@ -116,6 +117,24 @@ def _waypoints(start: list[float], dx: float, duration: float) -> dict:
     end = list(start)
     end[0] += dx
     return {"kind": "waypoints", "times": [0.0, duration], "poses": [start, end], "name": "step-x"}
+
+
+def test_loop_runs_with_the_realtime_priority_it_reports(running: Running) -> None:
+    sched = [e for e in running.svc.events if e.get("kind") == "scheduling"]
+    assert len(sched) == 1, running.svc.events
+    pid = running.svc.loop.process.pid
+    assert pid is not None
+    if os.geteuid() == 0:  # root may: the loop process really is SCHED_FIFO 50
+        assert sched[0]["policy"] == "SCHED_FIFO" and sched[0]["priority"] == 50
+        assert os.sched_getscheduler(pid) == os.SCHED_FIFO
+        assert os.sched_getparam(pid).sched_priority == 50
+    else:  # refused: it runs on, says why
+        assert sched[0]["policy"] == "SCHED_OTHER" and "refused" in sched[0]["reason"]
+    assert sched[0]["cpus"] == sorted(os.sched_getaffinity(pid))
+    with pytest.raises(ValueError, match="realtime priority: must be 0 \\(off\\) or 1..98, got 99"):
+        LoopConfig(robot={}, realtime_priority=99)
+    with pytest.raises(ValueError, match="cpus: \\[999\\] are not all available CPUs"):
+        LoopConfig(robot={}, cpus=(999,))
 
 
 def test_state_and_robot_over_rest(running: Running) -> None:
