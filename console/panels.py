@@ -263,6 +263,11 @@ class OperatorPanels:
             self.g_drum.on_update(self._field_cb("drum_inertia", bool))
             self.g_stretch = gui.add_checkbox("stretch compensation", False, disabled=True)
             self.g_stretch.on_update(self._field_cb("stretch_compensation", bool))
+            self.g_friction = gui.add_checkbox(
+                "friction compensation", False, disabled=True,
+                hint="adaptive static-friction compensation (3.14)-(3.15), position mode only",
+            )  # fmt: skip
+            self.g_friction.on_update(self._field_cb("friction_compensation", bool))
             self.gains_result = gui.add_markdown("")
             self.gains_echo = gui.add_html("")
         # ---- View ---------------------------------------------------------------------------
@@ -639,7 +644,9 @@ class OperatorPanels:
         self.g_reference.value = g["tension_reference"]
         self.g_drum.value = bool(g["drum_inertia"])
         self.g_stretch.value = bool(g["stretch_compensation"])
-        for h in (self.g_reference, self.g_drum, self.g_stretch):
+        self.g_friction.value = bool(g.get("friction_compensation", False))
+        self.g_friction.visible = "friction_compensation" in g
+        for h in (self.g_reference, self.g_drum, self.g_stretch, self.g_friction):
             h.disabled = self.view_only
         if self.latest is not None:
             self.gains_echo.content = self._echo_html(self.latest)
@@ -656,7 +663,9 @@ class OperatorPanels:
             f"Ω = [{_fmt_vec(g['omega'])}]",
             f"η = [{_fmt_vec(g['eta'])}]",
             f"L = {float(g['differentiator_L']):.4g}, axial damping = {float(g['axial_damping']):.4g} N s/m, "
-            f"reference {html.escape(str(g['tension_reference']))}",
+            f"reference {html.escape(str(g['tension_reference']))}"
+            + (f", friction compensation λFC = {float(g['friction_lambda1']):.4g}, "
+               f"{float(g['friction_lambda2']):.4g}" if g.get("friction_compensation") else ""),
         ]
         if s.lambda1:
             rows.append(f"adapted Λ1 = [{_fmt_vec(s.lambda1)}]")

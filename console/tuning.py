@@ -17,11 +17,13 @@ slider               GainsModel field     meaning (units)
 η trans / rot        ``eta``              growth rate of ``Lambda_1`` at the floor (3.34)
 L differentiator     ``differentiator_L`` Lipschitz constant of Levant's differentiator
 axial damping        ``axial_damping``    drum-mode damping injection, N s/m
+λFC1, λFC2           ``friction_lambda1``, adaptation law (3.15) of the static-friction
+                     ``friction_lambda2`` compensation (position mode), N m s/m per s; 1/s
 ===================  ===================  ===============================================
 
-plus the tension reference (``lower``/``mean``/``upper``) and the two feed-forward
-switches as a dropdown and checkboxes.  A slider move sets all axes of its group to
-the slider's value and sends the *whole* model (the service's ``PUT`` replaces it);
+plus the tension reference (``lower``/``mean``/``upper``), the two feed-forward switches
+and the friction-compensation switch as a dropdown and checkboxes.  A slider move sets
+all axes of its group to the slider's value and sends the *whole* model (the service's ``PUT`` replaces it);
 the service range-checks every value and returns what it applied, which the console
 shows and puts back on the sliders.  The slider ranges lie inside the service's.
 
@@ -102,6 +104,26 @@ SLIDERS: tuple[SliderSpec, ...] = (
         2000.0,
         5.0,
         "drum-mode damping injection, N s/m",
+    ),
+    SliderSpec(
+        "friction_lambda1",
+        "λFC1 friction",
+        "friction_lambda1",
+        None,
+        0.0,
+        2000.0,
+        1.0,
+        "adaptation gain lambda_FC,1 of the static-friction estimate (3.15); position mode",
+    ),
+    SliderSpec(
+        "friction_lambda2",
+        "λFC2 friction",
+        "friction_lambda2",
+        None,
+        0.0,
+        200.0,
+        0.5,
+        "error weight lambda_FC,2 of (3.15), 1/s; position mode",
     ),
 )
 _BY_KEY = {s.key: s for s in SLIDERS}

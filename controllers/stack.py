@@ -7,6 +7,7 @@ Per cycle (thesis Fig. 3.31, §4.2.6)::
                 --tension distribution (improved closed form, §3.2)--> tensions f
                 --> torques tau = (r_D / n) f            (torque mode; (4.32) is the drive's unit)
                  or virtual lengths (3.1)                (position mode)
+                [+ adaptive static-friction torque (3.14), (3.15) per drive, position mode]
 
 Nothing raises inside :meth:`Stack.update`: it returns a :class:`StackOutput` whose
 ``status`` says what went wrong (forward kinematics did not converge, no feasible
@@ -35,7 +36,11 @@ from cdpr.signals import AxisMode, Command, Measurement
 from cdpr.types import FloatArray
 from controllers.differentiator import LevantDifferentiator
 from controllers.estimation import Estimator
-from controllers.friction import tension_length_offset
+from controllers.friction import (
+    AdaptiveFrictionCompensation,
+    FrictionCompensationGains,
+    tension_length_offset,
+)
 from controllers.smc import AdaptiveSuperTwisting, ASTSMCGains
 from controllers.tension import RealTimeDistributor, Reference
 
@@ -100,6 +105,20 @@ class StackGains:
         with the raw commanded tensions the correction closes a fast positive loop (more
         pull, more stretch, a pose further away) and the stack diverged (measured).
     stretch_filter : time constant of that low-pass, s.
+    friction : gains of the adaptive static-friction compensation of thesis §3.2.1
+        ((3.11)'s adaptive term with the modified signum (3.14) and the law (3.15)) per
+        drivetrain, or ``None`` (off, the default).  It acts in position mode only, as
+        in the thesis, where each drive closes its own length loop (the PID and
+        inverse-model parts of (3.11) are the drive's): the length error it adapts on is
+        the virtual length (3.1) minus the encoder length, and its torque
+        ``k_c_hat sign*`` (along the paid-out length) is added to the feed-forward torque
+        (the thesis shifts the length set-point by (3.4) instead, for drives without a
+        torque feed-forward).  In torque mode the ASTSMC's own adaptation takes the
+        friction; a per-cable compensation beside it fought the task-space loop
+        (measured on the simulated MiCaRoSi with Coulomb friction on the circle (4.33):
+        twice the tracking error at ``lambda1 = 1``, divergence from ``lambda1 = 5``).
+        The estimate is bounded by ``kc_max`` and never above 10 % of the smallest motor
+        standstill torque, so a mistuned ``lambda1`` cannot wind the drums up.
     """
 
     astsmc: ASTSMCGains = field(default_factory=ASTSMCGains)
@@ -111,6 +130,7 @@ class StackGains:
     drum_inertia: bool = False
     stretch_compensation: bool = False
     stretch_filter: float = 0.1
+    friction: FrictionCompensationGains | None = None
 
     def __post_init__(self) -> None:
         L = np.asarray(self.differentiator_L, dtype=float)
@@ -128,6 +148,8 @@ class StackGains:
             raise ValueError(f"fk_residual_tol: must be > 0, got {self.fk_residual_tol}")
         if not (math.isfinite(self.stretch_filter) and self.stretch_filter > 0):
             raise ValueError(f"stretch_filter: must be > 0 s, got {self.stretch_filter}")
+        if self.friction is not None and not isinstance(self.friction, FrictionCompensationGains):
+            raise ValueError("friction: must be FrictionCompensationGains or None")
 
 
 @dataclass(frozen=True)
@@ -171,6 +193,8 @@ class StackOutput:
     residual : RMS length residual of the forward kinematics, m (NaN with an estimator):
         how far the measured lengths are from any rigid pose -- a frozen, slipped or
         broken encoder shows here first
+    friction_kc : (m,) static-friction estimates ``k_c_hat`` (N m) of the friction
+        compensation, or ``None`` when it is off
     """
 
     command: Command
@@ -183,6 +207,7 @@ class StackOutput:
     sigma: FloatArray
     lambda1: FloatArray
     residual: float = math.nan
+    friction_kc: FloatArray | None = None
 
 
 class Stack:
@@ -232,6 +257,7 @@ class Stack:
             / self.rho
         )
         self.home_tensions = np.full(robot.m, robot.tension.min)
+        self._kc_cap = 0.1 * min(mo.standstill_torque for mo in robot.motor_list)  # N m
         self._external = controller
         self.estimator = estimator
         self._build()
@@ -246,6 +272,15 @@ class Stack:
         self._last_f: FloatArray | None = None
         self._f_lp = self.home_tensions.copy()
         self._started = False
+        self.fc = self._friction(g.friction)
+
+    def _friction(self, fg: FrictionCompensationGains | None) -> AdaptiveFrictionCompensation | None:
+        if fg is None:
+            return None
+        from dataclasses import replace
+
+        capped = replace(fg, kc_max=min(fg.kc_max, self._kc_cap), kc_init=min(fg.kc_init, self._kc_cap))
+        return AdaptiveFrictionCompensation(gains=capped, m=self.robot.m)
 
     def _differentiator(self, g: StackGains) -> LevantDifferentiator:
         L = np.broadcast_to(np.asarray(g.differentiator_L, dtype=float), (6,))
@@ -282,6 +317,11 @@ class Stack:
             self.td = RealTimeDistributor(
                 self.robot.tension.min, self.robot.tension.max, new.tension_reference
             )
+        if new.friction != old.friction:
+            kc = None if self.fc is None else self.fc.kc
+            self.fc = self._friction(new.friction)
+            if self.fc is not None and kc is not None:  # retuned: the estimate carries over
+                self.fc._kc = np.minimum(kc, self.fc.gains.kc_max)
 
     def reset(self, pose: npt.ArrayLike | None = None, home_tensions: npt.ArrayLike | None = None) -> None:
         """Forget the estimates and the controller state; warm-start FK at ``pose`` if given.
@@ -369,21 +409,31 @@ class Stack:
         if g.drum_inertia:
             a_w = np.concatenate([acc[:3], euler_rates_to_world_rates(z1[3:]) @ acc[3:]])
             tau = tau - self._drum * (J @ a_w)
+        kc = None
         if g.output is OutputMode.TORQUE:
             cmd = Command.uniform(AxisMode.TORQUE, tau)
         else:
             # (3.1): the desired lengths of the reference, shortened by the stretch the
             # tension needs (open loop, from E S) beyond the stretch at homing, with the
             # torques as feed-forward
-            l_des = self.kin.lengths(np.asarray(reference.pose, dtype=float))
+            ref_pose = np.asarray(reference.pose, dtype=float)
+            l_ref, J_ref = self.kin.lengths_jacobian(ref_pose)
             ea = self.robot.cable.axial_stiffness
             virt = (
-                l_des
-                + tension_length_offset(f, l_des, ea)
-                - tension_length_offset(self.home_tensions, l_des, ea)
+                l_ref
+                + tension_length_offset(f, l_ref, ea)
+                - tension_length_offset(self.home_tensions, l_ref, ea)
             )
+            if self.fc is not None:
+                v = np.asarray(reference.velocity, dtype=float)
+                v_w = np.concatenate([v[:3], euler_rates_to_world_rates(ref_pose[3:]) @ v[3:]])
+                # no driving effort is known at rest (no force sensing): sign* is 0 there
+                u_fc, kc, _ = self.fc.compensation(
+                    virt, J_ref @ v_w, measurement.lengths, measurement.velocities, 0.0, self.dt
+                )
+                tau = tau - u_fc  # u_fc pays out; a positive motor torque winds in
             cmd = Command.uniform(AxisMode.POSITION, virt, tau)
-        return StackOutput(cmd, "ok", pose, z1, z2, wrench, f, sigma, lam1, residual)
+        return StackOutput(cmd, "ok", pose, z1, z2, wrench, f, sigma, lam1, residual, kc)
 
     def _hold(self, status: str, pose: FloatArray) -> StackOutput:
         f = self._last_f if self._last_f is not None else np.full(self.robot.m, self.robot.tension.min)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import math
 import secrets
+from dataclasses import replace
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -22,6 +23,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, ConfigDict, Field
 
 from cdpr.telemetry import StateMessage
+from controllers.friction import FrictionCompensationGains
 from controllers.smc import ASTSMCGains
 from controllers.stack import StackGains
 from controllers.tension import Reference
@@ -52,6 +54,11 @@ class GainsModel(_Strict):
     tension_reference: Literal["lower", "mean", "upper"] = "mean"
     drum_inertia: bool = False
     stretch_compensation: bool = False
+    friction_compensation: bool = Field(
+        default=False, description="adaptive static-friction compensation (3.14)-(3.15), position mode only"
+    )
+    friction_lambda1: float = Field(default=50.0, ge=0, le=1e4, description="lambda_FC,1 of (3.15)")
+    friction_lambda2: float = Field(default=45.0, ge=0, le=1e3, description="lambda_FC,2 of (3.15), 1/s")
 
     def to_gains(self, current: StackGains) -> StackGains:
         """The :class:`StackGains` these values give (output mode kept from ``current``)."""
@@ -66,6 +73,8 @@ class GainsModel(_Strict):
             fk_residual_tol=current.fk_residual_tol, axial_damping=self.axial_damping,
             drum_inertia=self.drum_inertia, stretch_compensation=self.stretch_compensation,
             stretch_filter=current.stretch_filter,
+            friction=replace(current.friction or FrictionCompensationGains(), lambda1=self.friction_lambda1,
+                             lambda2=self.friction_lambda2) if self.friction_compensation else None,
         )  # fmt: skip
 
 

@@ -29,6 +29,7 @@ import numpy as np
 
 from cdpr.config import RobotConfig
 from cdpr.telemetry import StateMessage, encode
+from controllers.friction import FrictionCompensationGains
 from controllers.stack import OutputMode, StackGains
 from server.bus import Bus, BusConfig
 from server.loop import MODE_CODES, Lifecycle, LoopConfig, LoopProcess, pose_error
@@ -330,6 +331,9 @@ def gains_to_dict(g: StackGains) -> dict[str, Any]:
         "differentiator_L": float(np.mean(np.asarray(g.differentiator_L, dtype=float))),
         "axial_damping": g.axial_damping, "tension_reference": g.tension_reference.value,
         "drum_inertia": g.drum_inertia, "stretch_compensation": g.stretch_compensation,
+        "friction_compensation": g.friction is not None,
+        "friction_lambda1": (g.friction or FrictionCompensationGains()).lambda1,
+        "friction_lambda2": (g.friction or FrictionCompensationGains()).lambda2,
         "output": g.output.value,
     }  # fmt: skip
 

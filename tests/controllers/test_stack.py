@@ -209,3 +209,73 @@ def test_stack_runs_on_the_dual_kf_ukf_estimator_instead_of_fk_and_differentiato
     assert statuses == {"ok"}
     assert errs[1000:].max() < 1e-3
     assert tensions.min() > ROBOT.tension.min - 1e-6 and tensions.max() < ROBOT.tension.max
+
+
+def smooth_circle(t, p0):
+    """The circle (4.33) whose angular rate ramps from 0 to OMEGA over the first 2 s."""
+    T = 2.0
+    if t < T:
+        s = t / T
+        ph, w, wd = (
+            OMEGA * T * (s**3 - s**4 / 2),
+            OMEGA * (3 * s**2 - 2 * s**3),
+            OMEGA * (6 * s - 6 * s**2) / T,
+        )
+    else:
+        ph, w, wd = OMEGA * T / 2 + OMEGA * (t - T), OMEGA, 0.0
+    a = ph - np.pi / 2
+    pose = np.r_[p0[0] + 0.15 * np.cos(a), p0[1] + 0.15 + 0.15 * np.sin(a), p0[2], 0, 0, 0]
+    vel = np.r_[-0.15 * w * np.sin(a), 0.15 * w * np.cos(a), 0, 0, 0, 0]
+    acc = np.r_[
+        -0.15 * (wd * np.sin(a) + w * w * np.cos(a)), 0.15 * (wd * np.cos(a) - w * w * np.sin(a)), 0, 0, 0, 0
+    ]
+    return TrajectoryPoint(pose, vel, acc)
+
+
+def test_friction_compensation_adapts_in_position_mode_and_stays_bounded():
+    from controllers.friction import FrictionCompensationGains
+
+    robot = ROBOT.replace(effects={"cable_elasticity": {}, "friction": {"coulomb": 0.05, "static": 0.06}})
+    results = {}
+    for name, fc in (("off", None), ("on", FrictionCompensationGains(lambda1=20.0))):
+        drive = SimulatedDrive(robot)
+        drive.start()
+        drive.activate()
+        stack = Stack(robot, StackGains(output=OutputMode.POSITION, friction=fc))
+        stack.reset(drive.plant.pose0)
+        errs, statuses, _ = run(stack, drive, 4.0, smooth_circle)
+        results[name] = (errs, statuses, None if stack.fc is None else stack.fc.kc)
+    errs_on, st_on, kc = results["on"]
+    assert st_on == {"ok"} and results["off"][1] == {"ok"}
+    cap = 0.1 * min(mo.standstill_torque for mo in robot.motor_list)
+    assert kc is not None and kc.max() > 0.01 and np.all((kc >= 0) & (kc <= cap + 1e-12))
+    # on this plant the compensation neither helps nor harms the task-space tracking much
+    assert errs_on[2000:].max() < 1.25 * results["off"][0][2000:].max()
+
+
+def test_friction_compensation_is_inactive_in_torque_mode_and_retuning_keeps_the_estimate():
+    from controllers.friction import FrictionCompensationGains
+
+    drive = SimulatedDrive(ROBOT)
+    drive.start()
+    drive.activate()
+    meas = drive.read()
+    p0 = drive.plant.pose0
+    plain, with_fc = Stack(ROBOT), Stack(ROBOT, StackGains(friction=FrictionCompensationGains()))
+    for s in (plain, with_fc):
+        s.reset(p0)
+    for k in range(20):
+        ref = smooth_circle(0.5 + k * 1e-3, p0)
+        a, b = plain.update(meas, ref), with_fc.update(meas, ref)
+        np.testing.assert_array_equal(a.command.setpoints, b.command.setpoints)
+        assert b.friction_kc is None
+    pos = Stack(ROBOT, StackGains(output=OutputMode.POSITION, friction=FrictionCompensationGains()))
+    pos.reset(p0)
+    assert pos.fc is not None
+    pos.fc._kc[:] = 0.02
+    pos.set_gains(StackGains(output=OutputMode.POSITION, friction=FrictionCompensationGains(lambda1=5.0)))
+    out = pos.update(meas, TrajectoryPoint.hold(p0))
+    assert pos.fc.gains.lambda1 == 5.0 and out.friction_kc is not None
+    np.testing.assert_allclose(out.friction_kc, 0.02)  # the estimate carried over the retune
+    pos.set_gains(StackGains(output=OutputMode.POSITION))
+    assert pos.update(meas, TrajectoryPoint.hold(p0)).friction_kc is None

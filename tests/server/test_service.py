@@ -159,6 +159,21 @@ def test_mutating_endpoints_need_the_token(running: Running) -> None:
     assert c.put("/gains", json=g, headers=running.auth).status_code == 200
 
 
+def test_friction_compensation_gains_round_trip_and_are_range_checked(running: Running) -> None:
+    c = running.client
+    g = c.get("/gains").json()
+    assert g["friction_compensation"] is False and g["friction_lambda1"] == 50.0
+    on = {**g, "friction_compensation": True, "friction_lambda1": 120.0, "friction_lambda2": 30.0}
+    r = c.put("/gains", json=on, headers=running.auth)
+    assert r.status_code == 200 and r.json()["friction_lambda1"] == 120.0
+    back = c.get("/gains").json()
+    assert back["friction_compensation"] is True and back["friction_lambda2"] == 30.0
+    bad = c.put("/gains", json={**on, "friction_lambda1": -1.0}, headers=running.auth)
+    assert bad.status_code == 422 and "friction_lambda1" in bad.text
+    assert c.put("/gains", json=g, headers=running.auth).status_code == 200  # as it was
+    assert c.get("/gains").json()["friction_compensation"] is False
+
+
 @pytest.mark.parametrize(
     "change, reason",
     [
