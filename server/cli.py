@@ -12,6 +12,8 @@
                                local process pool or Ray (``scenarios.campaign``)
 ``cdpr serve``                 the service (``server.serve``); starts the console too
 ``cdpr console``               the viser operator console of a running service (``console.app``)
+``cdpr calibrate``             kinematic calibration and drivetrain identification
+                               (``calibration.kinematic``, ``calibration.drivetrain``)
 
 Every command takes ``--json`` and then prints one JSON object on stdout.  Errors
 go to stderr with exit code 2 (bad input) or 1 (a computation that did not succeed,
@@ -474,6 +476,9 @@ def build_parser() -> argparse.ArgumentParser:
     from console.app import add_parser as add_console  # the console's own options; it never imports server
 
     add_console(sub)
+    from calibration.kinematic import add_parser as add_calibrate
+
+    add_calibrate(sub)
     return p
 
 
