@@ -164,7 +164,9 @@ class TrajectoryPoint:
     def __post_init__(self) -> None:
         for name in ("pose", "velocity", "acceleration"):
             v = np.asarray(getattr(self, name), dtype=float)
-            if v.shape != (6,) or not np.all(np.isfinite(v)):
+            # a finite sum means finite entries: one reduction on the 1 kHz path (the
+            # element-wise test only when the sum is not finite, e.g. an overflow)
+            if v.shape != (6,) or (not math.isfinite(float(v.sum())) and not np.isfinite(v).all()):
                 raise ValueError(
                     f"{name}: must be a finite (6,) array, got {np.asarray(getattr(self, name)).tolist()}"
                 )
