@@ -183,7 +183,9 @@ def test_cli_refuses_an_unknown_parameter_before_anything_runs(tmp_path, capsys)
 # --- resume ------------------------------------------------------------------------------------
 def test_a_killed_campaign_resumes_without_recomputing_finished_runs(tmp_path):
     values = "0.02,0.04,0.06,0.08"  # x 2 seeds = 8 runs
-    argv = ["sweep", "direct_torque", "--param", "periods=3", "--param", f"torque_fraction={values}"]
+    # 12 periods: about 1 s a run on an idle machine, longer than the results file's 1 s
+    # flush interval (with 3 periods all 8 runs could finish before a second flush)
+    argv = ["sweep", "direct_torque", "--param", "periods=12", "--param", f"torque_fraction={values}"]
     argv += ["--seeds", "2", "--workers", "1", "--out", str(tmp_path)]
     results = tmp_path / "results.parquet"
     proc = subprocess.Popen(
@@ -205,7 +207,7 @@ def test_a_killed_campaign_resumes_without_recomputing_finished_runs(tmp_path):
     _, before = ResultsFile.read(results)
     assert 2 <= len(before) < 8, "the campaign should be killed half-way"
     spec = CampaignSpec(
-        "direct_torque", grid=(("periods", ("3",)), ("torque_fraction", tuple(values.split(",")))), seeds=2
+        "direct_torque", grid=(("periods", ("12",)), ("torque_fraction", tuple(values.split(",")))), seeds=2
     )
     with pytest.raises(CampaignError, match="--resume"):
         run_campaign(plan(spec), tmp_path, LocalPool(1), summary=False)

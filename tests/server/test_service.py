@@ -120,7 +120,13 @@ def _waypoints(start: list[float], dx: float, duration: float) -> dict:
 
 
 def test_loop_runs_with_the_realtime_priority_it_reports(running: Running) -> None:
-    sched = [e for e in running.svc.events if e.get("kind") == "scheduling"]
+    def reported() -> list[dict]:
+        return [e for e in list(running.svc.events) if e.get("kind") == "scheduling"]
+
+    t_end = time.monotonic() + 10.0  # the events pump takes it from the loop's pipe
+    while not reported() and time.monotonic() < t_end:
+        time.sleep(0.05)
+    sched = reported()
     assert len(sched) == 1, running.svc.events
     pid = running.svc.loop.process.pid
     assert pid is not None
