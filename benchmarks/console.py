@@ -143,13 +143,11 @@ def main() -> None:
         sys.exit("no chromium: run scripts/install-browser.sh (or pass --chromium)")
 
     import httpx
-    import uvicorn
 
     from cdpr.config import load_robot
     from console.waypoints import circle_points
-    from server.api import create_app
     from server.bus import BusConfig
-    from server.serve import bind
+    from server.serve import rest_in_thread
     from server.service import Service, ServiceConfig, load_or_create_token
 
     robot = load_robot("micarosi")
@@ -159,12 +157,8 @@ def main() -> None:
     svc = Service(robot, ServiceConfig(rate_hz=args.rate, bus=BusConfig(listen=(f"tcp/127.0.0.1:{zport}",)),
                                        realtime_priority=args.realtime))  # fmt: skip
     svc.start()
-    sock = bind("127.0.0.1", 0)
-    port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(create_app(svc, token), log_level="warning", lifespan="off"))
-    th = threading.Thread(target=lambda: server.run(sockets=[sock]), daemon=True)
-    th.start()
-    url = f"http://127.0.0.1:{port}"
+    rest = contextlib.ExitStack()
+    url = rest.enter_context(rest_in_thread(svc, token))
     http = httpx.Client(base_url=url, timeout=10.0)
     auth = {"Authorization": f"Bearer {token}"}
     t_end = time.monotonic() + 60
@@ -288,9 +282,7 @@ def main() -> None:
             pw.stop()
         if console_proc is not None:
             console_proc.kill()
-        server.should_exit = True
-        th.join(10)
-        sock.close()
+        rest.close()
         svc.close()
     base = results[0][1] if results else None
     prio = f"SCHED_FIFO {args.realtime}" if args.realtime else "SCHED_OTHER"

@@ -21,6 +21,7 @@ Run: ``python benchmarks/loop.py [--seconds 60] [--rate 1000] [--rest 50] [--rea
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import multiprocessing as mp
@@ -28,7 +29,6 @@ import os
 import shutil
 import socket
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -77,13 +77,11 @@ def main() -> None:
     args = ap.parse_args()
 
     import httpx
-    import uvicorn
     import zenoh
 
     from cdpr.config import load_robot
-    from server.api import create_app
     from server.bus import BusConfig
-    from server.serve import bind
+    from server.serve import rest_in_thread
     from server.service import Service, ServiceConfig, load_or_create_token
 
     robot = load_robot("micarosi")
@@ -93,12 +91,8 @@ def main() -> None:
     svc = Service(robot, ServiceConfig(rate_hz=args.rate, bus=BusConfig(listen=(f"tcp/127.0.0.1:{zport}",)),
                                        realtime_priority=args.realtime))  # fmt: skip
     svc.start()
-    sock = bind("127.0.0.1", 0)
-    port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(create_app(svc, token), log_level="warning", lifespan="off"))
-    th = threading.Thread(target=lambda: server.run(sockets=[sock]), daemon=True)
-    th.start()
-    url = f"http://127.0.0.1:{port}"
+    rest = contextlib.ExitStack()
+    url = rest.enter_context(rest_in_thread(svc, token))
     client = httpx.Client(base_url=url, timeout=10.0)
     auth = {"Authorization": f"Bearer {token}"}
     pid = svc.loop.process.pid
@@ -183,9 +177,7 @@ def main() -> None:
     if console is not None:
         console.terminate()
         console.wait(10)
-    server.should_exit = True
-    th.join(10)
-    sock.close()
+    rest.close()
     svc.close()
     load = np.concatenate(chunks)
     late, comp = load[:, 0], load[:, 1]

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import os
 import queue
 import signal
@@ -24,10 +25,11 @@ import socket
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_parser", "run_service", "bind", "start_console"]
+__all__ = ["add_parser", "run_service", "bind", "rest_in_thread", "start_console"]
 
 
 def bind(host: str, port: int) -> socket.socket:
@@ -44,6 +46,29 @@ def bind(host: str, port: int) -> socket.socket:
     s.listen(128)
     s.setblocking(False)
     return s
+
+
+@contextlib.contextmanager
+def rest_in_thread(service: Any, token: str, host: str = "127.0.0.1", port: int = 0) -> Iterator[str]:
+    """Serve ``service``'s REST API with uvicorn in a daemon thread of this process while
+    the ``with`` block runs; yields its base URL (``port`` 0: a free one).  For tests and
+    benchmarks -- ``cdpr serve`` runs uvicorn in its main thread.  On exit uvicorn stops
+    and the port is released (the service itself is the caller's to close)."""
+    import uvicorn
+
+    from server.api import create_app
+
+    sock = bind(host, port)
+    bound = sock.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(create_app(service, token), log_level="warning", lifespan="off"))
+    th = threading.Thread(target=lambda: server.run(sockets=[sock]), name="uvicorn", daemon=True)
+    th.start()
+    try:
+        yield f"http://{host}:{bound}"
+    finally:
+        server.should_exit = True
+        th.join(10)
+        sock.close()
 
 
 def start_console(api: str, zenoh: str | None, port: int, token: str, timeout: float = 60.0

@@ -16,8 +16,7 @@ schemathesis = pytest.importorskip("schemathesis", reason="schemathesis is in th
 from hypothesis import HealthCheck, settings  # noqa: E402
 
 from cdpr.config import load_robot  # noqa: E402
-from server.api import create_app  # noqa: E402
-from server.serve import bind  # noqa: E402
+from server.serve import rest_in_thread  # noqa: E402
 from server.service import Service, ServiceConfig, load_or_create_token  # noqa: E402
 
 MAX_EXAMPLES = int(os.environ.get("SCHEMATHESIS_MAX_EXAMPLES", "25"))
@@ -30,19 +29,10 @@ def _served(tmp: Path) -> Iterator[str]:
     _TOKEN["value"] = token
     svc = Service(load_robot("micarosi"), ServiceConfig(rate_hz=250.0, bus=None, record_dir=str(tmp / "rec")))
     svc.start()
-    import uvicorn
-
-    sock = bind("127.0.0.1", 0)
-    port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(create_app(svc, token), log_level="warning", lifespan="off"))
-    th = threading.Thread(target=lambda: server.run(sockets=[sock]), daemon=True)
-    th.start()
     try:
-        yield f"http://127.0.0.1:{port}"
+        with rest_in_thread(svc, token) as url:
+            yield url
     finally:
-        server.should_exit = True
-        th.join(10)
-        sock.close()
         svc.close()
 
 

@@ -11,7 +11,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -23,10 +22,9 @@ import pytest
 from cdpr.config import load_robot
 from cdpr.recording import read_recording
 from cdpr.telemetry import decode
-from server.api import create_app
 from server.bus import BusConfig
 from server.loop import Lifecycle, LoopConfig
-from server.serve import bind
+from server.serve import rest_in_thread
 from server.service import Service, ServiceConfig, load_or_create_token
 from server.supervisor import SupervisorLimits
 
@@ -78,22 +76,14 @@ def _service(tmp: Path) -> Iterator[Running]:
         ),
     )
     svc.start()
-    import uvicorn
-
-    sock = bind("127.0.0.1", 0)
-    port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(create_app(svc, token), log_level="warning", lifespan="off"))
-    th = threading.Thread(target=lambda: server.run(sockets=[sock]), daemon=True)
-    th.start()
-    r = Running(svc, f"http://127.0.0.1:{port}", token, zport)
     try:
-        r.wait(lambda s: s["lifecycle"] == "active")
-        yield r
+        with rest_in_thread(svc, token) as url:
+            r = Running(svc, url, token, zport)
+            r.wait(lambda s: s["lifecycle"] == "active")
+            yield r
     finally:
-        server.should_exit = True
-        th.join(10)
-        sock.close()
         svc.close()
+    port = int(url.rsplit(":", 1)[1])
     # the port is free after shutdown
     with socket.socket() as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
