@@ -14,6 +14,8 @@
 ``cdpr console``               the viser operator console of a running service (``console.app``)
 ``cdpr calibrate``             kinematic calibration and drivetrain identification
                                (``calibration.kinematic``, ``calibration.drivetrain``)
+``cdpr diagnose``              the discrepancy workflow: where a recording and the model
+                               disagree, which effect is missing (``calibration.diagnose``)
 
 Every command takes ``--json`` and then prints one JSON object on stdout.  Errors
 go to stderr with exit code 2 (bad input) or 1 (a computation that did not succeed,
@@ -479,6 +481,9 @@ def build_parser() -> argparse.ArgumentParser:
     from calibration.kinematic import add_parser as add_calibrate
 
     add_calibrate(sub)
+    from calibration.diagnose import add_parser as add_diagnose
+
+    add_diagnose(sub)
     return p
 
 
