@@ -66,10 +66,27 @@ __all__ = [
     "read_recording",
     "read_csv",
     "columns_for",
+    "mode_codes",
+    "MODE_NAMES",
 ]
 
 FORMAT = "cdpr-recording"
 VERSION = 1
+#: ``mode_i`` values of the format and what they mean
+MODE_NAMES = {1: "position", 2: "velocity", 3: "torque"}
+
+
+def mode_codes(modes: Iterable[Any]) -> list[int]:
+    """The format's ``mode_i`` codes (1 position, 2 velocity, 3 torque) of axis modes given
+    as :class:`cdpr.signals.AxisMode` (CiA 402 values 8, 9, 10) or by name."""
+    from cdpr.signals import AxisMode
+
+    code = {AxisMode.POSITION: 1, AxisMode.VELOCITY: 2, AxisMode.TORQUE: 3}
+    out = []
+    for md in modes:
+        am = AxisMode[md.upper()] if isinstance(md, str) else AxisMode(int(md))
+        out.append(code[am])
+    return out
 _PER_AXIS = ("mode", "setpoint", "feedforward", "length", "velocity", "torque")
 _OPTIONAL_AXIS = ("force", "tension_cmd")
 _OPTIONAL_SIX = ("imu", "mocap", "pose", "ref")

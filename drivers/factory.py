@@ -54,6 +54,8 @@ class DriveSpec:
     bitrate : bit rate of every bus, bit/s
     simulate : run simulated CiA 402 nodes behind the buses; ``None``: exactly when
         every bus is ``virtual``
+    record : record every cycle into this ``NAME.cdpr`` recording
+        (:class:`drivers.recording.RecordingDrive`); ``None``: no recording
     """
 
     kind: DriveKind | None = None
@@ -61,6 +63,7 @@ class DriveSpec:
     channels: tuple[str, ...] = ()
     bitrate: int | None = None
     simulate: bool | None = None
+    record: str | None = None
 
     def __post_init__(self) -> None:
         if self.kind is not None and self.kind not in _KINDS:
@@ -125,8 +128,27 @@ def make_drive(
     ------
     DriveConfigError : an unknown kind or an inconsistent bus configuration
     BusBudgetError : the buses cannot carry the PDOs at the control rate
+    FileExistsError : ``drive.record`` names a recording that exists already
     """
     spec = DriveSpec.of(drive)
+    drv = _make(robot, spec, seed, pose, tensions, loss_rate, latency, network_options)
+    if spec.record is None:
+        return drv
+    from drivers.recording import RecordingDrive
+
+    return RecordingDrive(drv, spec.record, robot, notes=f"{spec.resolved_kind(robot)} drive")
+
+
+def _make(
+    robot: RobotConfig,
+    spec: DriveSpec,
+    seed: int,
+    pose: npt.ArrayLike | None,
+    tensions: npt.ArrayLike | None,
+    loss_rate: float,
+    latency: float,
+    network_options: dict[str, Any],
+) -> Drive:
     kind = spec.resolved_kind(robot)
     if kind == "sim":
         if spec.interface or spec.channels or spec.bitrate:

@@ -32,6 +32,14 @@ SETTLED_AFTER_S = 1.5
 STEP = np.array([0.01, -0.01, 0.01, 0.0, 0.0, np.radians(2.0)])
 
 
+def _drive_name(drv: object) -> str:
+    from drivers.recording import RecordingDrive
+
+    if isinstance(drv, RecordingDrive):
+        return f"{type(drv.inner).__name__}, recorded to {drv.path}"
+    return type(drv).__name__
+
+
 @register("hold", "move to and hold a pose with a joint-space PID (plant + drive end to end)", "micarosi")
 def run(
     robot: RobotConfig, seed: int = 0, out: Path | None = None, drive: str | DriveSpec | None = None
@@ -95,7 +103,7 @@ def run(
         figures=figures,
         passed=passed,
         notes="passes when the position error after 1.5 s stays <= 1 mm and every tension stays "
-        f"inside the robot's limits (drive: {type(drv).__name__})",
+        f"inside the robot's limits (drive: {_drive_name(drv)})",
     )
 
 

@@ -327,6 +327,12 @@ def cmd_scenario_list(args: argparse.Namespace, con: Console) -> int:
     return 0
 
 
+def _drive_scenarios() -> list[Any]:
+    from scenarios.runner import scenarios
+
+    return [s for s in scenarios().values() if s.takes_drive]
+
+
 def cmd_scenario_run(args: argparse.Namespace, con: Console) -> int:
     import time
 
@@ -344,21 +350,30 @@ def cmd_scenario_run(args: argparse.Namespace, con: Console) -> int:
     can_given = args.can_interface is not None or channels or args.can_bitrate is not None
     try:
         spec = DriveSpec(
-            kind=args.drive, interface=args.can_interface, channels=channels, bitrate=args.can_bitrate
+            kind=args.drive, interface=args.can_interface, channels=channels, bitrate=args.can_bitrate,
+            record=args.record,
         )
         kind = spec.resolved_kind(robot)
     except DriveConfigError as e:
         raise UsageError(f"--drive: {e}") from None
     if can_given and kind != "canopen":
         raise UsageError("--can-interface, --can-channel and --can-bitrate need --drive canopen")
+    if args.record is not None and not sc.takes_drive:
+        raise UsageError(
+            f"--record: scenario '{sc.name}' integrates its model directly and has no drive to record "
+            "(scenarios with a drive: " + ", ".join(s.name for s in _drive_scenarios()) + ")"
+        )
     out = _out_dir(args.out)
     err = Console(stderr=True)
     err.print(f"running scenario [bold]{sc.name}[/] on {robot.name} (seed {args.seed}, drive {kind}) ...")
     t0 = time.perf_counter()
     try:
-        res = sc.execute(robot, args.seed, out, drive=spec if (args.drive or can_given) else None)
+        chosen = spec if (args.drive or can_given or args.record) else None
+        res = sc.execute(robot, args.seed, out, drive=chosen)
     except DriveConfigError as e:
         raise UsageError(f"drive configuration: {e}") from None
+    except FileExistsError as e:
+        raise UsageError(f"--record: {e}") from None
     except ValueError as e:
         if "has no drive" in str(e):
             raise UsageError(str(e)) from None
@@ -366,6 +381,10 @@ def cmd_scenario_run(args: argparse.Namespace, con: Console) -> int:
     d = res.to_dict()
     d["drive"] = kind
     d["wall_time_s"] = time.perf_counter() - t0
+    if args.record is not None:
+        from drivers.recording import RecordingDrive
+
+        d["recording"] = str(RecordingDrive.path_of(args.record))
     if not args.json:
         t = Table(title=f"scenario {sc.name} on {robot.name}: {'passed' if res.passed else 'FAILED'}")
         t.add_column("metric", style="bold")
@@ -468,6 +487,10 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     psr.add_argument("--can-channel", default=None, help="CAN channel(s), comma-separated, one per bus")
     psr.add_argument("--can-bitrate", type=int, default=None, help="bit rate of every bus in bit/s")
+    psr.add_argument(
+        "--record", default=None, metavar="FILE",
+        help="record every cycle of the scenario's drive into FILE.cdpr (docs/recording-format.md)",
+    )  # fmt: skip
     psr.set_defaults(func=cmd_scenario_run)
 
     from scenarios.campaign import add_parser as add_sweep

@@ -354,7 +354,7 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
     supervisor = Supervisor(robot, cfg.supervisor)
     recorder = None
     if cfg.record:
-        from cdpr.recording import RecordingWriter
+        from cdpr.recording import RecordingWriter, mode_codes
 
         recorder = RecordingWriter(
             cfg.record, m, cfg.robot, cfg.rate_hz, channels=("pose", "ref", "tension_cmd", "status"),
@@ -619,7 +619,7 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
             if recorder is not None:
                 cmd_ = out.command
                 row[ci["t"]] = t
-                row[ci["mode_0"] : ci["mode_0"] + m] = [int(md) for md in cmd_.modes]
+                row[ci["mode_0"] : ci["mode_0"] + m] = mode_codes(cmd_.modes)
                 row[ci["setpoint_0"] : ci["setpoint_0"] + m] = cmd_.setpoints
                 row[ci["feedforward_0"] : ci["feedforward_0"] + m] = (
                     0.0 if cmd_.feedforward is None else cmd_.feedforward

@@ -304,6 +304,7 @@ def test_serve_killed_with_sigkill_leaves_a_readable_recording(tmp_path: Path) -
     t = rec.t
     assert np.all(np.diff(t) > 0)
     assert np.all(np.isfinite(rec.axis("length")))
+    assert set(np.unique(rec.axis("mode")).tolist()) <= {1, 2, 3}  # the format's mode codes
 
 
 @pytest.mark.parametrize(
