@@ -193,6 +193,16 @@ def main() -> None:
     bc = base[:, 1]
     print(f"compute   baseline    median {np.median(bc):7.1f} us  p99 {np.percentile(bc, 99):7.1f} us")
     print(f"overruns  {over} ({100 * over / max(1, load.shape[0]):.3f} %)  (lateness + compute > period)")
+    is_over = late + comp > period_us
+    stall = int(np.sum(is_over & (comp > 2 * period_us)))
+    alone = int(np.sum(is_over & (comp > period_us)))
+    print(f"          of them {alone} with compute alone above the period, {stall} above twice "
+          "the period (the process stood still: under SCHED_FIFO, the VM's vCPU)")
+    comp_over = np.sort(comp[is_over])
+    if comp_over.size:
+        q = np.percentile(comp_over, [10, 50, 90])
+        print(f"          compute of the overrunning cycles: p10 {q[0]:.0f} us, median {q[1]:.0f} us, "
+              f"p90 {q[2]:.0f} us")
     print(f"memory    loop process {mem0:.1f} -> {mem1:.1f} MiB ({mem1 - mem0:+.1f} MiB over the run)")
     print(f"tracking  last pos_error {state['pos_error'] * 1e3:.3f} mm; lifecycle {state['lifecycle']}")
     print("target: p99 lateness <= 200 us and <= 0.1 % overruns")
