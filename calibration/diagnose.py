@@ -286,7 +286,7 @@ def _refine_continuous(
         if s_tr.sum() <= f(z0)[0] ** 2:
             return (v, *nl[1:]), th, s_tr, s_te
     except (ValueError, np.linalg.LinAlgError):
-        pass
+        pass  # the refinement failed: the grid's value stands
     th, s_tr, s_te = cache[float(np.exp(z0[0]))]
     return nl, th, s_tr, s_te
 

@@ -419,7 +419,7 @@ class Stack:
             # tension needs (open loop, from E S) beyond the stretch at homing, with the
             # torques as feed-forward
             ref_pose = np.asarray(reference.pose, dtype=float)
-            l_ref, J_ref = self.kin.lengths_jacobian(ref_pose)
+            l_ref = self.kin.lengths(ref_pose)
             ea = self.robot.cable.axial_stiffness
             virt = (
                 l_ref
@@ -427,6 +427,7 @@ class Stack:
                 - tension_length_offset(self.home_tensions, l_ref, ea)
             )
             if self.fc is not None:
+                _, J_ref = self.kin.lengths_jacobian(ref_pose)
                 v = np.asarray(reference.velocity, dtype=float)
                 v_w = np.concatenate([v[:3], euler_rates_to_world_rates(ref_pose[3:]) @ v[3:]])
                 # no driving effort is known at rest (no force sensing): sign* is 0 there
