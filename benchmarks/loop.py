@@ -73,6 +73,10 @@ def main() -> None:
     ap.add_argument("--rest", type=float, default=50.0, help="REST requests per second")
     ap.add_argument("--realtime", type=int, default=50, help="SCHED_FIFO priority of the loop (0: off)")
     ap.add_argument("--no-console", action="store_true", help="without the operator console")
+    ap.add_argument(
+        "--pin", action="store_true",
+        help="the loop alone on the last CPU; the service, console, browser and clients on the others",
+    )  # fmt: skip
     ap.add_argument("--no-browser", action="store_true", help="console without a browser showing it")
     args = ap.parse_args()
 
@@ -88,8 +92,12 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp())
     token, _ = load_or_create_token(tmp / "token")
     zport = _free_port()
+    cpus = sorted(os.sched_getaffinity(0))
+    loop_cpus = (cpus[-1],) if args.pin and len(cpus) > 1 else None
     svc = Service(robot, ServiceConfig(rate_hz=args.rate, bus=BusConfig(listen=(f"tcp/127.0.0.1:{zport}",)),
-                                       realtime_priority=args.realtime))  # fmt: skip
+                                       realtime_priority=args.realtime, cpus=loop_cpus))  # fmt: skip
+    if loop_cpus is not None:  # this process and all it starts (threads, children): the other CPUs
+        os.sched_setaffinity(0, set(cpus[:-1]))  # the loop process moves itself to its own
     svc.start()
     rest = contextlib.ExitStack()
     url = rest.enter_context(rest_in_thread(svc, token))
