@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from calibration.diagnose import NO_DISCREPANCY, diagnose
-from calibration.diagnose_demo import demo_robot, hidden_truth, make_recording
+from calibration.diagnose_demo import demo_robot, hidden_truth, make_recording, param_error
 from calibration.effects import EFFECT_NAMES
 
 PERIOD = 0.004
@@ -40,18 +40,6 @@ PAIRS = [
     ("payload_mass", "imu_bias"), ("cable_elasticity", "coulomb_friction"),
     ("com_offset", "actuation_delay"), ("anchor_error", "viscous_friction"),
 ]  # fmt: skip
-
-
-def param_error(truth: dict[str, Any], fitted: dict[str, Any]) -> float:
-    """Largest relative error over the true parameters (drum scales: of ``scale - 1``)."""
-    worst = 0.0
-    for key, tv in truth.items():
-        t = np.asarray(tv, dtype=float)
-        f = np.asarray(fitted[key], dtype=float)
-        if key == "drum_radius_scale":
-            t, f = t - 1.0, f - 1.0
-        worst = max(worst, float(np.linalg.norm(f - t) / max(np.linalg.norm(t), 1e-12)))
-    return worst
 
 
 def run_case(case: tuple[str, tuple[str, ...], int, str, float]) -> dict[str, Any]:

@@ -28,7 +28,7 @@ from controllers.joint_space import JointSpacePID
 from drivers.base import AxisMode, Command
 from drivers.factory import make_drive, simulated_plant
 
-__all__ = ["NOISE_LEVELS", "NoiseLevel", "hidden_truth", "make_recording", "demo_robot"]
+__all__ = ["NOISE_LEVELS", "NoiseLevel", "hidden_truth", "make_recording", "demo_robot", "param_error"]
 
 
 @dataclass(frozen=True)
@@ -263,3 +263,16 @@ def demo_recording(
     return make_recording(
         eff, duration=duration, control_period=control_period, noise=noise, seed=seed, path=path
     )
+
+
+def param_error(truth: dict[str, Any], fitted: dict[str, Any]) -> float:
+    """Largest relative error of ``fitted`` over the parameters of :func:`hidden_truth` (for
+    the drum-radius scales, of ``scale - 1``): how the tests and the benchmark score a fit."""
+    worst = 0.0
+    for key, tv in truth.items():
+        t = np.asarray(tv, dtype=float)
+        f = np.asarray(fitted[key], dtype=float)
+        if key == "drum_radius_scale":
+            t, f = t - 1.0, f - 1.0
+        worst = max(worst, float(np.linalg.norm(f - t)) / max(float(np.linalg.norm(t)), 1e-12))
+    return worst

@@ -18,25 +18,13 @@ import numpy as np
 import pytest
 
 from calibration.diagnose import NO_DISCREPANCY, Diagnosis, diagnose, main
-from calibration.diagnose_demo import demo_robot, hidden_truth, make_recording
+from calibration.diagnose_demo import demo_robot, hidden_truth, make_recording, param_error
 from calibration.effects import EFFECT_NAMES
 from cdpr.recording import Recording, RecordingError
 
 DURATION = 10.0  # s
 PERIOD = 0.004  # s (250 Hz)
 PAIR = ("coulomb_friction", "payload_mass")
-
-
-def param_error(truth: dict[str, Any], fitted: dict[str, Any]) -> float:
-    """Largest relative error over the true parameters (drum scales: of ``scale - 1``)."""
-    worst = 0.0
-    for key, tv in truth.items():
-        t = np.asarray(tv, dtype=float)
-        f = np.asarray(fitted[key], dtype=float)
-        if key == "drum_radius_scale":
-            t, f = t - 1.0, f - 1.0
-        worst = max(worst, float(np.linalg.norm(f - t) / max(np.linalg.norm(t), 1e-12)))
-    return worst
 
 
 @pytest.fixture(scope="session")
