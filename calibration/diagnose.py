@@ -52,6 +52,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 from scipy import stats
 from scipy.optimize import least_squares, lsq_linear
 
@@ -561,7 +562,7 @@ def diagnose(
         n_tr = float(_count(base_st, train).sum())
         rng = np.random.default_rng(seed)
 
-        def touched(name_list: Sequence[str]) -> FloatArray:
+        def touched(name_list: Sequence[str]) -> npt.NDArray[np.bool_]:
             return np.array([any(g in candidate(nm).groups for nm in name_list) for g in groups])
 
         ranking: list[dict[str, Any]] = []

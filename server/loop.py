@@ -15,8 +15,14 @@ Channel to the service:
 
 * **state** -- a shared-memory block (:class:`StateBlock`) the loop writes every cycle
   under a sequence lock (odd while writing); readers copy and retry on a torn read.
-* **commands** -- a one-way pipe polled once per cycle, so a trajectory, gains or a mode
-  takes effect at a cycle boundary, never half-applied.
+* **commands** -- a one-way pipe read without blocking once per cycle
+  (:class:`CommandReader`), so a trajectory, gains or a mode takes effect at a cycle
+  boundary, never half-applied.  The loop takes whatever bytes have arrived (at most
+  256 KiB per cycle) and acts on a command only once all of it is there: a large
+  message (a trajectory of a few thousand samples is ~0.2 MB, more than the pipe holds)
+  never makes the loop wait for the sender.  With ``Connection.recv`` it did: the loop
+  waited for the service to write the rest, 18 ms for a 0.18 MB trajectory (measured
+  under ``benchmarks/loop.py``'s load).
 * **e-stop** -- a flag in the shared block read every cycle (it reaches the drives in the
   next cycle, without waiting behind queued commands).
 * **events** -- a one-way pipe back (lifecycle changes, violations, trajectory ends).
@@ -48,6 +54,7 @@ import gc
 import math
 import multiprocessing as mp
 import os
+import pickle
 import signal
 import sys
 import threading
@@ -70,6 +77,8 @@ __all__ = [
     "StateBlock",
     "TimingRing",
     "LoopProcess",
+    "CommandReader",
+    "frame_command",
     "MODE_CODES",
     "realtime_scheduling",
 ]
@@ -124,6 +133,64 @@ class LoopConfig:
             bad = [c for c in self.cpus if c not in have]
             if not self.cpus or bad:
                 raise ValueError(f"cpus: {list(self.cpus)} are not all available CPUs (available: {have})")
+
+
+_HEADER = 8  # bytes of the little-endian length before each pickled command
+
+
+def frame_command(msg: tuple[Any, ...]) -> bytes:
+    """One command as it travels to the loop: its pickle's length (8 bytes, little
+    endian) and the pickle."""
+    body = pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL)
+    return len(body).to_bytes(_HEADER, "little") + body
+
+
+class CommandReader:
+    """The loop's end of the command pipe: never blocks, returns whole commands only.
+
+    ``poll()`` reads what has arrived (non-blocking ``os.read``, at most ``max_bytes`` per
+    call so a burst cannot take a cycle) and returns the commands that are complete;
+    the rest of a partial one waits for the next call.  Raises :class:`EOFError` once
+    the service has closed its end (it is gone) and every whole command it sent before
+    was returned.
+    """
+
+    def __init__(self, fd: int, max_bytes: int = 256 * 1024) -> None:
+        self.fd = fd
+        self.max_bytes = int(max_bytes)
+        self._buf = bytearray()
+        self._eof = False
+        os.set_blocking(fd, False)
+
+    def poll(self) -> list[tuple[Any, ...]]:
+        """Commands complete since the last call, oldest first."""
+        got = 0
+        while got < self.max_bytes and not self._eof:
+            try:
+                chunk = os.read(self.fd, min(65536, self.max_bytes - got))
+            except BlockingIOError:
+                break
+            if not chunk:
+                self._eof = True
+                break
+            self._buf += chunk
+            got += len(chunk)
+        out = []
+        buf = self._buf
+        while len(buf) >= _HEADER:
+            n = int.from_bytes(buf[:_HEADER], "little")
+            if len(buf) < _HEADER + n:
+                break
+            out.append(pickle.loads(memoryview(buf)[_HEADER : _HEADER + n]))
+            del buf[: _HEADER + n]
+        if not out and self._eof:
+            raise EOFError("the service closed the command pipe")
+        return out
+
+    @property
+    def pending_bytes(self) -> int:
+        """Bytes of a command that has not fully arrived yet."""
+        return len(self._buf)
 
 
 def realtime_scheduling(priority: int, cpus: tuple[int, ...] | None = None) -> dict[str, Any]:
@@ -316,6 +383,7 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
     """Body of the loop process (see the module docstring)."""
     _die_with_parent()
     stop_requested = threading.Event()
+    commands = CommandReader(cmd.fileno())
     signal.signal(signal.SIGTERM, lambda *_: stop_requested.set())
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the service decides when to stop
 
@@ -379,6 +447,13 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
     for _ in range(300):
         w = stack.update(meas, TrajectoryPoint(pose0))
         supervisor.check(w.command, w.tensions, w.status, w.pose, w.z2, pose0, True, False, False)
+    # and the first trajectory's: its module is imported by the first command that holds
+    # one (18 ms in a cycle, measured), and its first samples are slower
+    from server.trajectories import Trajectory
+
+    warm = pickle.loads(pickle.dumps(Trajectory.hold(pose0, None, 0.1, validate=False)))
+    for tt in np.linspace(0.0, 0.2, 50):
+        warm.sample(float(tt))
     supervisor.reset()
     stack.reset(pose0)
     hold_pose = pose0.copy()
@@ -516,12 +591,12 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
             k += 1
             t = k * dt
             # --- commands, at the cycle boundary -------------------------------------
-            while cmd.poll():
-                try:
-                    msg = cmd.recv()
-                except (EOFError, OSError):
-                    stop_requested.set()
-                    break
+            try:
+                msgs = commands.poll()
+            except (EOFError, OSError):
+                stop_requested.set()
+                msgs = []
+            for msg in msgs:
                 try:
                     handle(msg, t)
                 except Exception as exc:  # noqa: BLE001 - a bad command must not end the loop
@@ -708,8 +783,11 @@ class LoopProcess:
 
     def send(self, *msg: Any) -> None:
         """Queue a command for the next cycle boundary."""
+        data = memoryview(frame_command(msg))
+        fd = self._cmd_w.fileno()
         with self._lock:
-            self._cmd_w.send(msg)
+            while data:  # a blocking pipe: each write takes what fits, the loop drains it
+                data = data[os.write(fd, data) :]
 
     def estop(self) -> None:
         """Set the e-stop flag (seen by the loop in its next cycle)."""
