@@ -20,9 +20,8 @@ Channel to the service:
   boundary, never half-applied.  The loop takes whatever bytes have arrived (at most
   256 KiB per cycle) and acts on a command only once all of it is there: a large
   message (a trajectory of a few thousand samples is ~0.2 MB, more than the pipe holds)
-  never makes the loop wait for the sender.  With ``Connection.recv`` it did: the loop
-  waited for the service to write the rest, 18 ms for a 0.18 MB trajectory (measured
-  under ``benchmarks/loop.py``'s load).
+  never makes the loop wait for the sender, as ``Connection.recv`` must once the first
+  bytes are there (the service writes the rest only as the loop drains the pipe).
 * **e-stop** -- a flag in the shared block read every cycle (it reaches the drives in the
   next cycle, without waiting behind queued commands).
 * **events** -- a one-way pipe back (lifecycle changes, violations, trajectory ends).
