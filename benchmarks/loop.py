@@ -12,7 +12,12 @@ cycle lateness (start minus deadline) median / p99 / max, the overrun count and 
 the compute time per cycle median / p99, the loop process's memory growth, and, as the
 baseline in the same run, the lateness of the same loop before the load starts
 (``--baseline`` seconds, no subscribers, no requests).  Target: p99 lateness <= 200 us
-and <= 0.1 % overruns.
+and <= 0.1 % overruns, read here as missed deadlines (overrunning cycles and the deadlines
+skipped after them).  The machine's CPU use over the run is printed too: with a browser
+rendering the console in software on the same 2 cores the machine runs at ~190 % of
+200 %, and a virtual machine's host may then stop it for 100 ms at a time
+(``benchmarks/machine.py`` shows this with a bare loop); ``--no-browser`` leaves the
+console attached without a browser on the control machine.
 
 Run: ``python benchmarks/loop.py [--seconds 60] [--rate 1000] [--rest 50] [--realtime 50]
 [--no-console] [--no-browser]``
@@ -39,6 +44,21 @@ import numpy as np
 def _rss_mb(pid: int) -> float:
     with open(f"/proc/{pid}/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _faults(pid: int) -> tuple[int, int]:
+    """Minor and major page faults of process ``pid`` so far (``/proc/PID/stat``)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return int(fields[7]), int(fields[9])
+
+
+def _cpu_ticks() -> tuple[int, int]:
+    """Busy and total CPU ticks of the whole machine so far (``/proc/stat``)."""
+    with open("/proc/stat") as f:
+        v = [int(x) for x in f.readline().split()[1:]]
+    idle = v[3] + v[4]  # idle, iowait
+    return sum(v[:8]) - idle, sum(v[:8])
 
 
 def _free_port() -> int:
@@ -78,6 +98,10 @@ def main() -> None:
         help="the loop alone on the last CPU; the service, console, browser and clients on the others",
     )  # fmt: skip
     ap.add_argument("--no-browser", action="store_true", help="console without a browser showing it")
+    ap.add_argument(
+        "--browser-size", type=int, nargs=2, default=(1280, 720), metavar=("W", "H"),
+        help="the browser's viewport in pixels (its software rendering is most of its CPU)",
+    )  # fmt: skip
     args = ap.parse_args()
 
     import httpx
@@ -122,7 +146,7 @@ def main() -> None:
             pw = sync_playwright().start()
             flags = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
             browser = pw.chromium.launch(executable_path=chromium, headless=True, args=flags)
-            page = browser.new_page(viewport={"width": 1280, "height": 720})
+            page = browser.new_page(viewport={"width": args.browser_size[0], "height": args.browser_size[1]})
             page.goto(where)
             page.get_by_role("button", name="E-STOP").wait_for(timeout=60_000)
             attached += " with a headless chromium showing it"
@@ -161,18 +185,22 @@ def main() -> None:
     n_req = spawn.Value("l", 0)
     rq = spawn.Process(target=_requester, args=(url, args.rest, n_req, stop_file), daemon=True)
     mem0 = _rss_mb(pid)
+    flt0 = _faults(pid)
     client.post(f"/trajectories/{tid}/start", headers=auth).raise_for_status()
     rq.start()
     chunks = []
+    snap0, cpu0 = svc.loop.snapshot(), _cpu_ticks()
     n = ring.read(0)[1]
     t_end = time.monotonic() + args.seconds
     while time.monotonic() < t_end:
         time.sleep(1.0)
         d, n = ring.read(n)
         chunks.append(d)
+    snap1, cpu1 = svc.loop.snapshot(), _cpu_ticks()
     stop_file.touch()
     rq.join(5)
     mem1 = _rss_mb(pid)
+    flt1 = _faults(pid)
     state = client.get("/state").json()
     for sub in subs:
         sub.undeclare()
@@ -200,7 +228,11 @@ def main() -> None:
     print(f"compute   under load  median {np.median(comp):7.1f} us  p99 {np.percentile(comp, 99):7.1f} us")
     bc = base[:, 1]
     print(f"compute   baseline    median {np.median(bc):7.1f} us  p99 {np.percentile(bc, 99):7.1f} us")
-    print(f"overruns  {over} ({100 * over / max(1, load.shape[0]):.3f} %)  (lateness + compute > period)")
+    assert snap0 is not None and snap1 is not None
+    skipped = int(snap1["missed"] - snap0["missed"])
+    deadlines = load.shape[0] + skipped
+    print(f"overruns  {over} ({100 * over / max(1, load.shape[0]):.3f} % of the cycles run)  "
+          "(lateness + compute > period)")  # fmt: skip
     is_over = late + comp > period_us
     stall = int(np.sum(is_over & (comp > 2 * period_us)))
     alone = int(np.sum(is_over & (comp > period_us)))
@@ -211,9 +243,18 @@ def main() -> None:
         q = np.percentile(comp_over, [10, 50, 90])
         print(f"          compute of the overrunning cycles: p10 {q[0]:.0f} us, median {q[1]:.0f} us, "
               f"p90 {q[2]:.0f} us")
-    print(f"memory    loop process {mem0:.1f} -> {mem1:.1f} MiB ({mem1 - mem0:+.1f} MiB over the run)")
+    share = 100 * (over + skipped) / max(1, deadlines)
+    print(f"missed    {over + skipped} of {deadlines} deadlines ({share:.3f} %): the overruns and "
+          f"{skipped} deadlines skipped after them (the loop never runs late in a burst)")  # fmt: skip
+    busy = 100 * len(cpus) * (cpu1[0] - cpu0[0]) / max(1, cpu1[1] - cpu0[1])
+    print(f"machine   {busy:.0f} % of {100 * len(cpus)} % CPU busy over the run (all processes)")
+    if busy > 90 * len(cpus):
+        print("          the machine was saturated: a virtual machine's host may then stop it for up to "
+              "100 ms at a time, whatever runs inside (python benchmarks/machine.py measures it)")
+    print(f"memory    loop process {mem0:.1f} -> {mem1:.1f} MiB ({mem1 - mem0:+.1f} MiB over the run); "
+          f"page faults in the run: {flt1[0] - flt0[0]} minor, {flt1[1] - flt0[1]} major")  # fmt: skip
     print(f"tracking  last pos_error {state['pos_error'] * 1e3:.3f} mm; lifecycle {state['lifecycle']}")
-    print("target: p99 lateness <= 200 us and <= 0.1 % overruns")
+    print("target: p99 lateness <= 200 us and <= 0.1 % overruns (here: missed deadlines)")
 
 
 if __name__ == "__main__":

@@ -104,7 +104,9 @@ class LoopConfig:
     cycle advances the controlled time by the robot's control period; a CANopen drive
     needs the two equal); ``drive`` ``"sim"``
     or ``"canopen"`` (:func:`drivers.factory.make_drive`); ``record`` a recording path or
-    ``None``; ``spin_us`` the busy-wait before each deadline; ``activate`` go ``active``
+    ``None``; ``spin_us`` the busy-wait before each deadline (``None``: 100 us under
+    ``SCHED_FIFO``, whose wake-ups come within a few tens of us, 300 us without; a spin
+    is CPU taken from everything else, see :func:`_run`); ``activate`` go ``active``
     at once (else start ``inactive``); ``gains`` a :class:`controllers.stack.StackGains`
     or ``None`` for the defaults; ``seed`` of the simulated plant; ``realtime_priority``
     the ``SCHED_FIFO`` priority (1..98; 0: normal scheduling) and ``cpus`` the CPUs the
@@ -115,7 +117,7 @@ class LoopConfig:
     rate_hz: float = 1000.0
     drive: Any = "sim"
     record: str | None = None
-    spin_us: float = 300.0
+    spin_us: float | None = None
     activate: bool = False
     gains: Any = None
     seed: int = 0
@@ -127,6 +129,10 @@ class LoopConfig:
     def __post_init__(self) -> None:
         if not 0 <= int(self.realtime_priority) <= 98:
             raise ValueError(f"realtime priority: must be 0 (off) or 1..98, got {self.realtime_priority}")
+        if self.spin_us is not None and not (
+            math.isfinite(self.spin_us) and 0 <= self.spin_us < 1e6 / self.rate_hz
+        ):
+            raise ValueError(f"spin_us: must be >= 0 and below the period, got {self.spin_us}")
         if self.cpus is not None:
             have = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
             bad = [c for c in self.cpus if c not in have]
@@ -471,6 +477,14 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
         emit("lifecycle", state="active", reason="activated at start")
 
     sched = realtime_scheduling(int(cfg.realtime_priority), cfg.cpus)
+    # The spin before each deadline buys wake-up precision with CPU time.  Under SCHED_FIFO
+    # the wake-up itself is precise (on the 2-vCPU VM: lateness p99 0.4 us with a 60 us
+    # spin, 31 us with 20 us), and a longer spin only takes CPU from the rest: with the
+    # console, a browser and clients the machine ran at 196 % of its 200 % and its host
+    # then stopped the whole VM for 100 ms at a time (benchmarks/loop.py).
+    fifo = sched["policy"] == "SCHED_FIFO"
+    spin_us = cfg.spin_us if cfg.spin_us is not None else (100.0 if fifo else 300.0)
+    sched["spin_us"] = spin_us
     emit("scheduling", **{**sched, "reason": sched["reason"] or f"{sched['policy']} on CPUs {sched['cpus']}"})
     # the warm-up's garbage is collected now and the survivors frozen out of later
     # collections; from here only the youngest generation is collected, in a cycle's slack
@@ -478,7 +492,7 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
     gc.freeze()
     gc.disable()
     period = int(round(1e9 / cfg.rate_hz))
-    spin = int(cfg.spin_us * 1e3)
+    spin = int(spin_us * 1e3)
     gc_slack = spin + 200_000  # ns left before the next deadline's spin
     overruns = missed = 0
     t_start = time.perf_counter_ns()

@@ -87,7 +87,7 @@ class ServiceConfig:
     activate: bool | None = None
     bus: BusConfig | None = BusConfig()
     seed: int = 0
-    spin_us: float = 300.0
+    spin_us: float | None = None
     supervisor: SupervisorLimits | None = None
     realtime_priority: int = 0
     cpus: tuple[int, ...] | None = None

@@ -122,15 +122,21 @@ def test_loop_runs_with_the_realtime_priority_it_reports(running: Running) -> No
     assert pid is not None
     if os.geteuid() == 0:  # root may: the loop process really is SCHED_FIFO 50
         assert sched[0]["policy"] == "SCHED_FIFO" and sched[0]["priority"] == 50
+        assert sched[0]["spin_us"] == 100.0  # a FIFO wake-up needs only a short spin
         assert os.sched_getscheduler(pid) == os.SCHED_FIFO
         assert os.sched_getparam(pid).sched_priority == 50
     else:  # refused: it runs on, says why
         assert sched[0]["policy"] == "SCHED_OTHER" and "refused" in sched[0]["reason"]
+        assert sched[0]["spin_us"] == 300.0
     assert sched[0]["cpus"] == sorted(os.sched_getaffinity(pid))
     with pytest.raises(ValueError, match="realtime priority: must be 0 \\(off\\) or 1..98, got 99"):
         LoopConfig(robot={}, realtime_priority=99)
     with pytest.raises(ValueError, match="cpus: \\[999\\] are not all available CPUs"):
         LoopConfig(robot={}, cpus=(999,))
+    with pytest.raises(ValueError, match="spin_us: must be >= 0 and below the period, got 1500"):
+        LoopConfig(robot={}, spin_us=1500.0)
+    with pytest.raises(ValueError, match="spin_us: .* got nan"):
+        LoopConfig(robot={}, spin_us=float("nan"))
 
 
 def test_state_and_robot_over_rest(running: Running) -> None:
