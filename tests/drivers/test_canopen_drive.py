@@ -71,10 +71,12 @@ def virtual(
     robot=SLOW, *, activate: bool = True, **kw
 ) -> Iterator[tuple[CANopenDrive, VirtualRobot, can.BusABC]]:
     """A started (and activated) CANopen drive with simulated nodes, and a sniffer on bus 0."""
-    kw.setdefault("response_timeout", 0.5)
-    kw.setdefault("heartbeat_timeout", 1.0)
-    # the simulated nodes answer SDOs from Python threads of this process: on a loaded
-    # 2-core machine (CI) an answer can take longer than the drive's 0.3 s default
+    # the simulated nodes answer SDOs and SYNCs from Python threads of this process: on a
+    # loaded 2-core machine (CI) an answer can take longer than the drive's 0.3 s SDO
+    # default, and a cycle's TPDOs longer than 0.5 s (one cycle in 1940 was incomplete in
+    # a full-suite run); tests of lost frames set their own short response timeout
+    kw.setdefault("response_timeout", 2.0)
+    kw.setdefault("heartbeat_timeout", 2.0)
     kw.setdefault("sdo_timeout", 2.0)
     drive, vr = simulated_canopen_drive(robot, **kw)
     sniffer = can.Bus(interface="virtual", channel=drive.config.buses[0].channel)
