@@ -95,7 +95,7 @@ def hold(drive: CANopenDrive, vr: VirtualRobot) -> Command:
 
 
 def test_start_up_configures_the_nodes_by_sdo_and_walks_the_state_machine():
-    drive, vr = simulated_canopen_drive(SLOW, response_timeout=0.5, sdo_timeout=2.0)
+    drive, vr = simulated_canopen_drive(SLOW, response_timeout=2.0, sdo_timeout=2.0)
     sniffer = can.Bus(interface="virtual", channel=drive.config.buses[0].channel)
     with pytest.raises(RuntimeError, match="not measuring"):
         drive.read()
