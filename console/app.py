@@ -247,8 +247,15 @@ def run_console(args: argparse.Namespace, out: Any = None, err: Any = None) -> i
     stop = threading.Event()
     old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
-        signal.signal(signal.SIGINT, lambda *_: stop.set())
+        # set from a helper thread, not in the handler: Event.set takes the event's lock,
+        # which this (main) thread may hold inside Event.wait when the signal comes -- a
+        # handler calling set() would then wait for itself forever (the loop process hung
+        # that way; see server.loop.StopFlag)
+        def on_signal(*_: Any) -> None:
+            threading.Thread(target=stop.set, name="console-stop", daemon=True).start()
+
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
         try:
             robot = robot_from_dict(client.wait_until_reachable(args.wait), f"{args.api}/robot")
         except ServiceUnreachable as exc:

@@ -384,10 +384,33 @@ def _die_with_parent() -> None:
             pass
 
 
+class StopFlag:
+    """A stop request that a signal handler may set.
+
+    Not a ``threading.Event``: its ``set`` takes a lock, and a second SIGTERM arriving
+    while the handler of the first held it (the service's ``terminate`` and the parent's
+    death signal) deadlocked the loop process for good -- found orphaned after a test
+    run, its drives never stopped.  A plain attribute write cannot block.
+    """
+
+    __slots__ = ("_set",)
+
+    def __init__(self) -> None:
+        self._set = False
+
+    def set(self) -> None:
+        """Request the stop (idempotent, never blocks)."""
+        self._set = True
+
+    def is_set(self) -> bool:
+        """Whether the stop was requested."""
+        return self._set
+
+
 def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ring_name: str) -> None:
     """Body of the loop process (see the module docstring)."""
     _die_with_parent()
-    stop_requested = threading.Event()
+    stop_requested = StopFlag()
     commands = CommandReader(cmd.fileno())
     signal.signal(signal.SIGTERM, lambda *_: stop_requested.set())
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the service decides when to stop

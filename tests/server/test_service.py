@@ -11,9 +11,11 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
@@ -23,7 +25,7 @@ from cdpr.config import load_robot
 from cdpr.recording import read_recording
 from cdpr.telemetry import decode
 from server.bus import BusConfig
-from server.loop import Lifecycle, LoopConfig
+from server.loop import Lifecycle, LoopConfig, StopFlag
 from server.serve import rest_in_thread
 from server.service import Service, ServiceConfig, load_or_create_token
 from server.supervisor import SupervisorLimits
@@ -369,3 +371,70 @@ def test_estop_over_zenoh_reaches_the_loop(fresh: Running) -> None:
     assert s["lifecycle"] == "fault"
     evs = fresh.client.get("/events").json()
     assert any(e["kind"] == "fault" and e.get("check") == "estop" for e in evs)
+
+
+
+def _set_with_a_signal_at_every_line(flag: Any) -> bool:
+    """Call ``flag.set()`` as a SIGTERM handler would, with a second "signal" (a nested
+    ``flag.set()``) arriving at every line of the first; ``True`` if it returned (in 2 s)."""
+
+    def run() -> None:
+        depth = [0]
+
+        def local(frame: Any, event: str, arg: Any) -> Any:
+            if event == "line" and depth[0] == 1:
+                depth[0] += 1
+                flag.set()  # the nested handler
+                depth[0] -= 1
+            return local
+
+        def calls(frame: Any, event: str, arg: Any) -> Any:
+            if frame.f_code.co_name == "set" and depth[0] == 0:
+                depth[0] = 1
+                return local
+            return None
+
+        sys.settrace(calls)
+        try:
+            flag.set()
+        finally:
+            sys.settrace(None)
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    t.join(2.0)
+    return not t.is_alive()
+
+
+def test_the_loop_stop_flag_can_be_set_from_inside_its_own_set() -> None:
+    """The loop's SIGTERM handler sets a :class:`StopFlag`; a second SIGTERM may arrive
+    while the first handler runs (the service's ``terminate`` and the parent's death
+    signal).  With ``threading.Event`` (the control here) the nested ``set`` waits for the
+    lock the outer one holds, forever: a loop process was found hung like that, orphaned
+    after a test run, its drives never stopped."""
+    assert not _set_with_a_signal_at_every_line(threading.Event())  # the harness sees the deadlock
+    flag = StopFlag()
+    assert _set_with_a_signal_at_every_line(flag) and flag.is_set()
+
+
+def test_a_storm_of_sigterms_stops_the_loop_process_cleanly(tmp_path: Path) -> None:
+    """End to end: 200 SIGTERMs at once end the loop process through its normal way out
+    (drive stopped, ``stopped`` event, exit code 0).  The handler's re-entrancy itself,
+    which a burst hits only by chance, is tested deterministically above."""
+    svc = Service(ROBOT, ServiceConfig(rate_hz=RATE, bus=None, activate=True))
+    svc.start()
+    try:
+        proc = svc.loop.process
+        assert proc.pid is not None
+        for _ in range(200):
+            os.kill(proc.pid, signal.SIGTERM)
+        proc.join(15.0)
+        assert not proc.is_alive(), "the loop process hung after a burst of SIGTERMs"
+        assert proc.exitcode == 0
+        t_end = time.monotonic() + 5.0  # the service's event pump takes the loop's last events
+        while time.monotonic() < t_end and not any(e.get("state") == "stopped" for e in list(svc.events)):
+            time.sleep(0.05)
+        stopped = [e for e in list(svc.events) if e.get("kind") == "lifecycle" and e["state"] == "stopped"]
+        assert stopped and stopped[-1]["reason"] == "loop ended", list(svc.events)
+    finally:
+        svc.close()
