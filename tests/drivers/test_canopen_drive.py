@@ -454,8 +454,8 @@ def test_a_silenced_node_gives_a_heartbeat_fault_within_the_timeout_and_the_othe
         assert detected is not None, text
         assert timeout - 0.02 - 0.01 <= detected <= timeout + 0.15  # the last heartbeat came <= 20 ms before
         assert "heartbeat lost: node 5 (axis 4) silent for" in text and "consumer timeout 0.25 s" in text
-        age = float(text.split("silent for ")[1].split(" s")[0])
-        assert timeout < age <= timeout + 0.15
+        age = float(text.split("silent for ")[1].split(" s")[0])  # printed to the millisecond
+        assert timeout - 0.0005 <= age <= timeout + 0.15
         f = drain(sniffer)
         assert not [m for m in f if m.arbitration_id in (0x185, 0x285, 0x705)]  # node 5 is silent
         for n in IDS:
