@@ -623,7 +623,7 @@ class SimulatedDrive(Drive):
         self._events.clear()
         faulty = self._state is Lifecycle.FAULT
         axis_ok = np.zeros(self.m, dtype=bool) if faulty else self._axis_ok.copy()
-        ok = (not faulty) and bool(np.all(axis_ok)) and self._state is not Lifecycle.STOPPED
+        ok = (not faulty) and bool(axis_ok.all()) and self._state is not Lifecycle.STOPPED
         return Health(ok=ok, state=self._state, axis_ok=axis_ok, events=events)
 
     # -- internals ------------------------------------------------------------------------
@@ -633,7 +633,8 @@ class SimulatedDrive(Drive):
             arrays.append(pm.cable_force)
         if pm.imu is not None:
             arrays.append(pm.imu)
-        if not all(np.all(np.isfinite(a)) for a in arrays):
+        # the array's own all(): np.all's wrapper costs twice the test at this size
+        if not all(np.isfinite(a).all() for a in arrays):
             return None
         return Measurement(
             t=t,

@@ -517,6 +517,8 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
     period = int(round(1e9 / cfg.rate_hz))
     spin = int(spin_us * 1e3)
     gc_slack = spin + 200_000  # ns left before the next deadline's spin
+    margin_slack = spin + 300_000  # the capacity margin: 60-140 us, measured here
+    supervisor.defer_margin = True  # computed after the write, in the slack (see its module)
     overruns = missed = 0
     t_start = time.perf_counter_ns()
     deadline = t_start + period
@@ -666,7 +668,7 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
             if loop_faults and k > max(f[2] for f in loop_faults):
                 loop_faults.clear()
             health = drive.health()
-            stale = 0 if meas.fresh.any() else stale + 1
+            stale = 0 if True in meas.fresh.tolist() else stale + 1
             drive_reason = "; ".join(health.events[-2:])
             if stale >= 3:
                 drive_reason = f"no fresh measurement for {stale} cycles"
@@ -753,10 +755,14 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
                 if behind > 0:
                     missed += int(behind)
                     deadline += int(behind) * period
-            elif k % 50 == 0 and deadline - end > gc_slack:
-                # only in a cycle with time to spare; the frozen objects are never scanned,
-                # so even the oldest generation holds only what the loop made since
-                gc.collect(2 if k % 5000 == 0 else 1 if k % 500 == 0 else 0)
+            else:
+                if supervisor.margin_due() and deadline - end > margin_slack:
+                    supervisor.update_margin()  # acted on by the next cycle's check
+                    end = time.perf_counter_ns()
+                if k % 50 == 0 and deadline - end > gc_slack:
+                    # only in a cycle with time to spare; the frozen objects are never
+                    # scanned, so even the oldest generation holds only what the loop made since
+                    gc.collect(2 if k % 5000 == 0 else 1 if k % 500 == 0 else 0)
             if k - last_parent_check >= 100:
                 last_parent_check = k
                 parent = mp.parent_process()

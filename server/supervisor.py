@@ -16,7 +16,7 @@ check                  violated when                                   action
                        no feasible distribution exists
 ``workspace``          the pose leaves the workspace box, or the        ``hold``
                        capacity margin of the gravity wrench (checked
-                       every ``margin_every`` cycles) is <= 0
+                       every ``margin_every`` cycles, see below) is <= 0
 ``velocity``           the estimated speed exceeds the limit            ``hold``
 ``tracking``           the pose is further than ``max_tracking_error``  ``hold``
                        from the reference
@@ -38,6 +38,16 @@ Safe states:
     outputs cannot be trusted (drive fault, no pose, NaN) or on e-stop.
 
 A ``hold`` whose own command violates a check escalates to ``stop``.
+
+The capacity margin is the one expensive check (a compiled kernel over all facets,
+60-140 us on the MiCaRoSi against ~5 us for the rest).  Alone it computes inside
+:meth:`Supervisor.check` every ``margin_every`` cycles.  The real-time loop sets
+``defer_margin`` and instead calls :meth:`Supervisor.update_margin` after the cycle's
+write, in the time left before the next deadline; the next check acts on the result.
+That keeps the margin out of the cycle's compute time (it made every tenth cycle
+~140 us longer and was a third of the overruns) at the cost of one cycle of delay.  When
+the loop finds no spare time for ``2 * margin_every`` cycles, the check computes it
+inline again, so the margin is never older than ``3 * margin_every`` cycles.
 """
 
 from __future__ import annotations
@@ -56,6 +66,8 @@ from cdpr.types import FloatArray
 from cdpr.workspace import CapacityMarginCheck, gravity_wrench_set
 
 __all__ = ["Action", "Violation", "SupervisorLimits", "Supervisor"]
+
+_sum, _min, _max = np.add.reduce, np.minimum.reduce, np.maximum.reduce
 
 
 class Action(enum.Enum):
@@ -111,8 +123,10 @@ class Supervisor:
     def __init__(self, robot: RobotConfig, limits: SupervisorLimits | None = None) -> None:
         self.robot = robot
         self.limits = limits or SupervisorLimits()
-        self._lo = np.asarray(robot.workspace.min, dtype=float)
-        self._hi = np.asarray(robot.workspace.max, dtype=float)
+        self._lo_hi = (
+            tuple(float(v) for v in robot.workspace.min),
+            tuple(float(v) for v in robot.workspace.max),
+        )
         self._wset = gravity_wrench_set(robot)
         self._margin = CapacityMarginCheck(self._wset, robot.m, robot.tension.min, robot.tension.max)
         self._kin = SimplifiedKinematics(robot)
@@ -120,11 +134,39 @@ class Supervisor:
         self._no_pose = 0
         self._overruns: deque[int] = deque()
         self.last_margin = math.inf
+        self.defer_margin = False  # see the module docstring
+        self._margin_cycle = 0  # the check's cycle count at the last margin
+        self._margin_new = False  # a margin not yet acted on by a check
+        self._margin_pose: FloatArray | None = None  # the pose the next margin is for
+        self._margin_at = np.full(6, np.nan)  # the pose of the last margin
+
+    def margin_due(self) -> bool:
+        """Whether the capacity margin of the last checked pose is due (``margin_every``)."""
+        return self._margin_pose is not None and self._cycle - self._margin_cycle >= self.limits.margin_every
+
+    def update_margin(self) -> float:
+        """Compute the capacity margin (N) of the pose of the last :meth:`check` that got
+        to the workspace test; the next :meth:`check` acts on it.  ``A = -J^T`` (2.22).
+
+        Call it before the next cycle's pose estimate is computed: the pose array is the
+        stack's, held by reference.
+        """
+        pose = self._margin_pose
+        if pose is None:
+            raise RuntimeError("no pose checked yet: the margin needs a pose")
+        _, J = self._kin.lengths_jacobian(pose)
+        self.last_margin = self._margin(-J.T)
+        self._margin_at = pose.copy()
+        self._margin_cycle = self._cycle
+        self._margin_new = True
+        return self.last_margin
 
     def reset(self) -> None:
         """Forget the counters (after a fault reset)."""
         self._no_pose = 0
         self._overruns.clear()
+        self._margin_new = False
+        self._margin_pose = None
 
     def check(
         self,
@@ -155,13 +197,14 @@ class Supervisor:
             return Violation("estop", Action.STOP, "e-stop requested")
         if not drive_ok:
             return Violation("drive", Action.STOP, f"drive fault: {drive_reason or 'health not ok'}")
-        # a finite sum means finite entries (one reduction instead of an element-wise test)
-        total = float(np.sum(command.setpoints)) + float(np.sum(tensions))
+        # a finite sum means finite entries (one reduction instead of an element-wise test;
+        # the ufunc's own reduce: np.sum's wrapper costs twice as much at this size)
+        total = float(_sum(command.setpoints)) + float(_sum(tensions))
         if command.feedforward is not None:
-            total += float(np.sum(command.feedforward))
+            total += float(_sum(command.feedforward))
         if not math.isfinite(total):
             return Violation("nonfinite", Action.STOP, "non-finite value in the command or the tensions")
-        if status == "fk_not_converged" or not math.isfinite(float(np.sum(pose))):
+        if status == "fk_not_converged" or not math.isfinite(float(_sum(pose))):
             self._no_pose += 1
             if self._no_pose >= lim.estimator_cycles:
                 return Violation(
@@ -180,37 +223,45 @@ class Supervisor:
         f_lo, f_hi = self.robot.tension.min, self.robot.tension.max
         if status == "tension_infeasible":
             return Violation("tension", Action.HOLD, "no tension distribution inside the limits exists")
-        if float(tensions.min()) < f_lo - 1e-6 or float(tensions.max()) > f_hi + 1e-6:
+        if float(_min(tensions)) < f_lo - 1e-6 or float(_max(tensions)) > f_hi + 1e-6:
             k = int(np.argmax(np.maximum(f_lo - tensions, tensions - f_hi)))
             return Violation(
                 "tension",
                 Action.HOLD,
                 f"cable {k + 1} tension {tensions[k]:.1f} N outside [{f_lo}, {f_hi}] N",
             )
-        r = pose[:3]
-        lo, hi = self._lo, self._hi
-        if not all(lo[j] <= r[j] <= hi[j] for j in range(3)):
+        # the rest on Python floats: a numpy scalar per element costs more than the lists
+        x, y, z = pose[:3].tolist()
+        (lx, ly, lz), (hx, hy, hz) = self._lo_hi
+        if not (lx <= x <= hx and ly <= y <= hy and lz <= z <= hz):
             return Violation(
-                "workspace", Action.HOLD, f"position {np.round(r, 3).tolist()} m outside the box"
+                "workspace",
+                Action.HOLD,
+                f"position {[round(x, 3), round(y, 3), round(z, 3)]} m outside the box",
             )
-        if self._cycle % lim.margin_every == 0:
-            _, J = self._kin.lengths_jacobian(pose)
-            self.last_margin = self._margin(-J.T)  # A = -J^T (2.22)
+        self._margin_pose = pose
+        age = self._cycle - self._margin_cycle
+        if age >= lim.margin_every and (not self.defer_margin or age >= 3 * lim.margin_every):
+            self.update_margin()
+        if self._margin_new:
+            self._margin_new = False
             if not self.last_margin > 0:
                 return Violation(
                     "workspace", Action.HOLD,
-                    f"capacity margin {self.last_margin:.2f} N at {np.round(pose, 3).tolist()}: "
+                    f"capacity margin {self.last_margin:.2f} N at {np.round(self._margin_at, 3).tolist()}: "
                     "outside the wrench-feasible workspace",
                 )  # fmt: skip
-        speed = math.sqrt(float(rate[0]) ** 2 + float(rate[1]) ** 2 + float(rate[2]) ** 2)
+        vx, vy, vz, wa, wb, wc = rate.tolist()
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         if speed > lim.max_speed:
             return Violation("velocity", Action.HOLD, f"speed {speed:.3f} m/s above {lim.max_speed} m/s")
-        wrate = max(abs(float(rate[3])), abs(float(rate[4])), abs(float(rate[5])))
+        wrate = max(abs(wa), abs(wb), abs(wc))
         if wrate > lim.max_rate:
             return Violation(
                 "velocity", Action.HOLD, f"angular rate {wrate:.3f} rad/s above {lim.max_rate} rad/s"
             )
-        err = math.sqrt(sum((float(reference[j]) - float(r[j])) ** 2 for j in range(3)))
+        rx, ry, rz = reference[:3].tolist()
+        err = math.sqrt((rx - x) ** 2 + (ry - y) ** 2 + (rz - z) ** 2)
         if err > lim.max_tracking_error:
             return Violation(
                 "tracking", Action.HOLD,
