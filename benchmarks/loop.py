@@ -61,6 +61,67 @@ def _cpu_ticks() -> tuple[int, int]:
     return sum(v[:8]) - idle, sum(v[:8])
 
 
+class CpuCap:
+    """A CPU cgroup with a CFS quota of ``cpus`` CPUs for the processes started inside it.
+
+    The cgroup v1 ``cpu`` controller (``cpu.cfs_quota_us``) or cgroup v2 (``cpu.max``),
+    whichever this machine mounts, under the caller's own cgroup; needs the right to make
+    cgroups (root).  ``inside()`` moves this process in while it starts the processes to
+    cap (children inherit their cgroup) and back out after, so only they stay capped.
+    ``reason`` says why there is no cap when one could not be made.
+    """
+
+    def __init__(self, cpus: float, name: str) -> None:
+        self.path: Path | None = None
+        self.home: Path | None = None
+        self.reason = ""
+        if not (cpus > 0 and math.isfinite(cpus)):
+            self.reason = "no cap asked for"
+            return
+        try:
+            with open("/proc/self/cgroup") as f:
+                lines = [ln.rstrip("\n").split(":", 2) for ln in f]
+            v1 = next((ln[2] for ln in lines if "cpu" in ln[1].split(",")), None)
+            if v1 is not None:
+                home = Path("/sys/fs/cgroup/cpu") / v1.lstrip("/")
+                quota = (home / name / "cpu.cfs_quota_us", f"{int(cpus * 100_000)}")
+            else:
+                v2 = next(ln[2] for ln in lines if ln[0] == "0")
+                home = Path("/sys/fs/cgroup") / v2.lstrip("/")
+                quota = (home / name / "cpu.max", f"{int(cpus * 100_000)} 100000")
+            (home / name).mkdir(exist_ok=True)
+            if v1 is not None:
+                (home / name / "cpu.cfs_period_us").write_text("100000")
+            quota[0].write_text(quota[1])
+        except (OSError, StopIteration) as exc:
+            self.reason = f"no CPU cgroup could be made ({exc})"
+            return
+        self.path, self.home = home / name, home
+
+    @contextlib.contextmanager
+    def inside(self) -> Any:
+        """This process in the capped cgroup for the block (no-op without a cap)."""
+        if self.path is None or self.home is None:
+            yield
+            return
+        (self.path / "cgroup.procs").write_text(str(os.getpid()))
+        try:
+            yield
+        finally:
+            (self.home / "cgroup.procs").write_text(str(os.getpid()))
+
+    def close(self) -> None:
+        """Move what is left back to the parent cgroup and remove the capped one."""
+        if self.path is None or self.home is None:
+            return
+        with contextlib.suppress(OSError):
+            for pid in (self.path / "cgroup.procs").read_text().split():
+                with contextlib.suppress(OSError):
+                    (self.home / "cgroup.procs").write_text(pid)
+            self.path.rmdir()
+        self.path = None
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -101,6 +162,10 @@ def main() -> None:
     ap.add_argument(
         "--browser-size", type=int, nargs=2, default=(1280, 720), metavar=("W", "H"),
         help="the browser's viewport in pixels (its software rendering is most of its CPU)",
+    )
+    ap.add_argument(
+        "--browser-cpus", type=float, default=0.5, metavar="CPUS",
+        help="CPU quota of the browser's processes (a cgroup; 0: uncapped)",
     )  # fmt: skip
     args = ap.parse_args()
 
@@ -131,6 +196,7 @@ def main() -> None:
     assert pid is not None
     sched = next((e for e in list(svc.events) if e.get("kind") == "scheduling"), {"reason": "unknown"})
     console = browser = pw = None
+    cap: CpuCap | None = None
     attached = "no console"
     if not args.no_console:
         from server.serve import start_console
@@ -143,13 +209,16 @@ def main() -> None:
         if chromium and not args.no_browser:
             from playwright.sync_api import sync_playwright
 
-            pw = sync_playwright().start()
-            flags = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
-            browser = pw.chromium.launch(executable_path=chromium, headless=True, args=flags)
+            cap = CpuCap(args.browser_cpus, f"cdpr-bench-browser-{os.getpid()}")
+            with cap.inside():  # the driver and chromium inherit the cgroup; this process leaves
+                pw = sync_playwright().start()
+                flags = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+                browser = pw.chromium.launch(executable_path=chromium, headless=True, args=flags)
             page = browser.new_page(viewport={"width": args.browser_size[0], "height": args.browser_size[1]})
             page.goto(where)
             page.get_by_role("button", name="E-STOP").wait_for(timeout=60_000)
-            attached += " with a headless chromium showing it"
+            capped = f"capped at {args.browser_cpus:g} CPU" if cap.path else f"uncapped: {cap.reason}"
+            attached += f" with a headless chromium showing it ({capped})"
         time.sleep(5.0)  # workspace surface, first frames
     time.sleep(2.0)  # settle
     ring = svc.loop.ring
@@ -210,6 +279,8 @@ def main() -> None:
         browser.close()
     if pw is not None:
         pw.stop()
+    if cap is not None:
+        cap.close()
     if console is not None:
         console.terminate()
         console.wait(10)
