@@ -109,6 +109,16 @@ class Drive(ABC):
     def write(self, command: Command) -> WriteStatus:
         """Apply set-points (only in ``active``)."""
 
+    def prepare(self) -> None:
+        """Do now the work of the next :meth:`read` that nothing before it can change.
+
+        The real-time loop calls it after the cycle's write, in the time left before the
+        next deadline.  A simulated drive integrates its plant over the next period here
+        (the robot's physics, which on hardware happens outside the computer); a hardware
+        drive has nothing to do (this default).
+        """
+        return None  # a concrete default: nothing to prepare
+
     @abstractmethod
     def stop(self) -> None:
         """Power the axes down and release the hardware (-> ``stopped``)."""

@@ -97,6 +97,9 @@ class RecordingDrive(Drive):
             if self.writer is not None:
                 self.writer.close()
 
+    def prepare(self) -> None:
+        self.inner.prepare()
+
     def health(self) -> Health:
         return self.inner.health()
 

@@ -383,6 +383,7 @@ class SimulatedDrive(Drive):
         self._k = 0  # advancing reads since start
         self._first = True
         self._last: Measurement | None = None
+        self._prepared: Measurement | None = None  # the next read's sample (prepare)
         self._events: deque[str] = deque(maxlen=1000)
         self._faults: list[_FaultRecord] = []
         self._axis_ok = np.ones(m, dtype=bool)
@@ -417,6 +418,7 @@ class SimulatedDrive(Drive):
         self._require(Lifecycle.CONFIGURED, "start")
         self._state = Lifecycle.INACTIVE
         self._first = True
+        self._prepared = None
         self._hold_here()
 
     def activate(self) -> None:
@@ -566,6 +568,26 @@ class SimulatedDrive(Drive):
         """
         if self._state in (Lifecycle.CONFIGURED, Lifecycle.STOPPED):
             raise RuntimeError(f"read() while {self._state.value}: the drive is not measuring")
+        prepared, self._prepared = self._prepared, None
+        return prepared if prepared is not None else self._sample()
+
+    def prepare(self) -> None:
+        """Simulate the next control period now; the next :meth:`read` returns its sample.
+
+        The period from this cycle's write to the next read is the robot's physics: on a
+        real robot it happens outside the controller's computer, under the command just
+        written.  The real-time loop calls this after its write, in the time left before
+        the next deadline, so the plant's integration (100-150 us on the MiCaRoSi) is not
+        on the path from measurement to command.  Lifecycle calls made in between (e.g. a
+        deactivate at the next cycle boundary) act from the next period on, as on
+        hardware; a fault injected in between begins one period later.  No-op unless
+        ``inactive`` or ``active``, or when a sample is already prepared.
+        """
+        if self._prepared is None and self._state in (Lifecycle.INACTIVE, Lifecycle.ACTIVE):
+            self._prepared = self._sample()
+
+    def _sample(self) -> Measurement:
+        """Advance by one period (not for the first sample) and measure; never raises."""
         if self._state is Lifecycle.FAULT:
             return self._repeat_last()
         advance = not self._first

@@ -9,7 +9,12 @@ Scheduling: the deadline of cycle ``k`` is ``t0 + k T``; the loop sleeps until
 ``spin_us`` before it, then spins on ``perf_counter_ns``.  Lateness (start minus deadline)
 and compute time are measured every cycle; a cycle that ends after the next deadline is
 an *overrun*, and deadlines already missed are skipped (counted, never run late in a
-burst).
+burst).  Compute time runs from the deadline to the end of the write (the latency from
+measurement to command); after it come the publish, :meth:`drivers.base.Drive.prepare`
+(a simulated drive integrates its plant over the next period there: on hardware that is
+physics, not the loop's work), then, with time to spare, the supervisor's capacity
+margin and a garbage collection.  Work that runs past the next deadline shows as that
+cycle's lateness.
 
 Channel to the service:
 
@@ -755,7 +760,11 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
                 if behind > 0:
                     missed += int(behind)
                     deadline += int(behind) * period
-            else:
+            # the next period's simulation, off the path from measurement to command (a
+            # simulated drive: its plant, which on hardware is physics; a real drive: nothing)
+            drive.prepare()
+            if not last_overrun:
+                end = time.perf_counter_ns()
                 if supervisor.margin_due() and deadline - end > margin_slack:
                     supervisor.update_margin()  # acted on by the next cycle's check
                     end = time.perf_counter_ns()

@@ -413,3 +413,53 @@ def test_torque_mode_has_its_own_dead_time():
     assert moved[0] < 1e-12 and moved[1] > 0.04, moved
     with pytest.raises(ValueError, match="torque_dead_time"):
         SimulatedDrive(MICAROSI.replace(effects={"actuation": {"torque_dead_time": -1.0}}))
+
+
+# -- prepare: the next period simulated after the write --------------------------------------
+def _closed_loop(prepare: bool, n: int, deactivate_at: int | None = None) -> np.ndarray:
+    """Lengths read by a loop in the real-time loop's order (lifecycle calls, read, write,
+    then :meth:`SimulatedDrive.prepare` when asked) under a position ramp."""
+    d, meas = running(MICAROSI.replace(effects=ACTUATION))
+    lengths = []
+    for k in range(n):
+        if k == deactivate_at:
+            d.deactivate()
+        meas = d.read()
+        lengths.append(meas.lengths)
+        d.write(hold_cmd(d, meas.lengths - 1e-4 * np.sign(np.arange(MICAROSI.m) % 2 - 0.5)))
+        if prepare:
+            d.prepare()
+            d.prepare()  # a second call before the read does nothing
+    return np.array(lengths)
+
+
+def test_prepare_gives_the_same_samples_as_a_plain_read():
+    ref, got = _closed_loop(False, 300), _closed_loop(True, 300)
+    np.testing.assert_array_equal(got, ref)  # bit-identical: the same integration, earlier
+    assert np.abs(ref[-1] - ref[0]).max() > 1e-3  # the ramp moved the cables
+
+
+def test_a_prepared_period_is_the_commanded_one_even_when_the_drive_deactivates_after_it():
+    """A deactivate between the prepare and the read acts from the next period on (as on a
+    real robot: the period after the write already happened under the command)."""
+    moving = _closed_loop(True, 60)
+    prep, plain = _closed_loop(True, 60, deactivate_at=50), _closed_loop(False, 60, deactivate_at=50)
+    np.testing.assert_array_equal(prep[:51], moving[:51])  # sample 50: the ramp's period
+    assert not np.array_equal(plain[50], moving[50])  # a plain read: the hold acts on it already
+    assert not np.array_equal(prep[51], moving[51])  # the hold acts from the next period
+    np.testing.assert_array_equal(plain[:50], moving[:50])
+
+
+def test_prepare_does_nothing_outside_the_measuring_states():
+    d = SimulatedDrive(MICAROSI)
+    d.prepare()  # configured: nothing to simulate
+    with pytest.raises(RuntimeError, match="not measuring"):
+        d.read()
+    d.start()
+    assert d.read().t == 0.0
+    d.prepare()
+    assert d.read().t == pytest.approx(TC)
+    d.stop()
+    d.prepare()
+    with pytest.raises(RuntimeError, match="not measuring"):
+        d.read()
