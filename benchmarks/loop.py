@@ -11,16 +11,22 @@ scheduling, to compare).  Prints the
 cycle lateness (start minus deadline) median / p99 / max, the overrun count and share,
 the compute time per cycle median / p99, the loop process's memory growth, and, as the
 baseline in the same run, the lateness of the same loop before the load starts
-(``--baseline`` seconds, no subscribers, no requests).  Target: p99 lateness <= 200 us
+(``--baseline`` seconds, no subscribers, no requests).  Compute is the time from the
+deadline to the end of the write (measurement to command); the rest of the cycle (the
+publish, the simulated plant's next period, see ``Drive.prepare``) follows it and shows
+as lateness when it runs past the next deadline.  Target: p99 lateness <= 200 us
 and <= 0.1 % overruns, read here as missed deadlines (overrunning cycles and the deadlines
 skipped after them).  The machine's CPU use over the run is printed too: with a browser
 rendering the console in software on the same 2 cores the machine runs at ~190 % of
 200 %, and a virtual machine's host may then stop it for 100 ms at a time
-(``benchmarks/machine.py`` shows this with a bare loop); ``--no-browser`` leaves the
-console attached without a browser on the control machine.
+(``benchmarks/machine.py`` shows this with a bare loop).  So the browser runs in a CPU
+cgroup capped at ``--browser-cpus`` (default 0.5 CPU; needs root, else it runs uncapped
+and says so), as an operator's browser on the control computer should (``systemd-run
+--scope -p CPUQuota=50% chromium``); on a real rig it runs on another computer.
+``--no-browser`` leaves the console attached without a browser.
 
 Run: ``python benchmarks/loop.py [--seconds 60] [--rate 1000] [--rest 50] [--realtime 50]
-[--no-console] [--no-browser]``
+[--no-console] [--no-browser] [--browser-cpus 0.5] [--pin]``
 """
 
 from __future__ import annotations
@@ -51,6 +57,13 @@ def _faults(pid: int) -> tuple[int, int]:
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
     return int(fields[7]), int(fields[9])
+
+
+def _proc_cpu_s(pid: int) -> float:
+    """User + system CPU time of process ``pid`` so far, s (``/proc/PID/stat``)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _cpu_ticks() -> tuple[int, int]:
@@ -258,14 +271,14 @@ def main() -> None:
     client.post(f"/trajectories/{tid}/start", headers=auth).raise_for_status()
     rq.start()
     chunks = []
-    snap0, cpu0 = svc.loop.snapshot(), _cpu_ticks()
+    snap0, cpu0, loop_cpu0, t0 = svc.loop.snapshot(), _cpu_ticks(), _proc_cpu_s(pid), time.monotonic()
     n = ring.read(0)[1]
     t_end = time.monotonic() + args.seconds
     while time.monotonic() < t_end:
         time.sleep(1.0)
         d, n = ring.read(n)
         chunks.append(d)
-    snap1, cpu1 = svc.loop.snapshot(), _cpu_ticks()
+    snap1, cpu1, loop_cpu1, t1 = svc.loop.snapshot(), _cpu_ticks(), _proc_cpu_s(pid), time.monotonic()
     stop_file.touch()
     rq.join(5)
     mem1 = _rss_mb(pid)
@@ -318,7 +331,9 @@ def main() -> None:
     print(f"missed    {over + skipped} of {deadlines} deadlines ({share:.3f} %): the overruns and "
           f"{skipped} deadlines skipped after them (the loop never runs late in a burst)")  # fmt: skip
     busy = 100 * len(cpus) * (cpu1[0] - cpu0[0]) / max(1, cpu1[1] - cpu0[1])
-    print(f"machine   {busy:.0f} % of {100 * len(cpus)} % CPU busy over the run (all processes)")
+    print(f"machine   {busy:.0f} % of {100 * len(cpus)} % CPU busy over the run (all processes); the loop "
+          f"process {100 * (loop_cpu1 - loop_cpu0) / (t1 - t0):.0f} % of one CPU (its whole cycle: compute, "
+          "publish, the simulated plant's next period, the spin before each deadline)")  # fmt: skip
     if busy > 90 * len(cpus):
         print("          the machine was saturated: a virtual machine's host may then stop it for up to "
               "100 ms at a time, whatever runs inside (python benchmarks/machine.py measures it)")
