@@ -156,6 +156,21 @@ class ASTSMCGains:
         error); a narrower one keeps ``Lambda1`` growing while noise keeps ``|sigma|``
         outside it (the gains grow without bound).  It is a knob for sweeps
         (``scenarios.campaign``); ``T_e`` itself stays the control period.
+    boundary_layer : (6,)
+        Half width ``delta`` of a band around ``sigma = 0`` (m/s, rad/s) inside which the
+        two discontinuous functions of the law are replaced by their continuous
+        interpolations: ``|sigma|^(1/2) sign(sigma)`` by ``sigma / delta^(1/2)`` and
+        ``sign(sigma)`` by ``sigma / delta`` (both continuous at ``|sigma| = delta``).
+        Inside the band the controller is the linear PI law on ``sigma`` with gains
+        ``Lambda1 / delta^(1/2)`` and ``Lambda2 / delta``; outside it is exactly (3.33).
+        0 (default) is the thesis's law.  Why: with a dead time in the loop the
+        super-twisting law, whose gain ``Lambda1 / |sigma|^(1/2)`` grows without bound as
+        ``sigma -> 0``, sustains a limit cycle (describing-function analysis: Boiko &
+        Fridman, "Analysis of chattering in continuous sliding-mode controllers", IEEE
+        TAC 50(9), 2005; Levant, "Chattering analysis", IEEE TAC 55(6), 2010); a band
+        whose linear gain keeps the loop's phase margin removes it at the cost of
+        exactness inside ``|sigma| < delta``.
+        **Chosen** per robot and delay (``scenarios.micarosi_disturbance`` measures it).
     """
 
     lam: FloatArray = field(default_factory=lambda: np.full(6, 10.0))
@@ -166,10 +181,14 @@ class ASTSMCGains:
     eta: FloatArray = field(default_factory=lambda: np.full(6, 1.0))
     sample_time: float = 1e-3
     mu_scale: float = 1.0
+    boundary_layer: FloatArray = field(default_factory=lambda: np.zeros(6))
 
     def __post_init__(self) -> None:
         for name in ("lam", "lambda1_min", "omega", "eta"):
             object.__setattr__(self, name, _vec6(name, getattr(self, name)))
+        object.__setattr__(
+            self, "boundary_layer", _vec6("boundary_layer", self.boundary_layer, allow_zero=True)
+        )
         object.__setattr__(self, "epsilon", _positive("epsilon", self.epsilon))
         object.__setattr__(self, "sample_time", _positive("sample_time", self.sample_time))
         object.__setattr__(self, "mu_scale", _positive("mu_scale", self.mu_scale))
@@ -357,11 +376,12 @@ def _super_twisting_step(
     eta: FloatArray,
     Te: float,
     h: float,
+    delta: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """One cycle of the law in :class:`AdaptiveSuperTwisting` (compiled): returns
     ``sigma``, the acceleration correction ``Lambda e_dot + v``, ``Lambda2``, ``mu`` and the
     next ``w`` and ``Lambda1`` (explicit Euler with step ``h``).  ``Te`` is the band's time
-    ``mu_scale T_e``: ``mu = 4 Lambda1 Te``."""
+    ``mu_scale T_e``: ``mu = 4 Lambda1 Te``; ``delta`` the boundary layer (0: none)."""
     n = e.shape[0]
     sigma, corr, lam2, mu = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     w_new, lam1_new = np.empty(n), np.empty(n)
@@ -371,8 +391,14 @@ def _super_twisting_step(
         sigma[i] = si
         lam2[i] = 2.0 * epsilon * lam1[i]
         mu[i] = 4.0 * lam1[i] * Te
-        corr[i] = lam[i] * e_dot[i] + lam1[i] * math.sqrt(abs(si)) * sg + w[i]
-        w_new[i] = w[i] + h * lam2[i] * sg
+        if abs(si) < delta[i]:
+            root = si / math.sqrt(delta[i])
+            sw = si / delta[i]
+        else:
+            root = math.sqrt(abs(si)) * sg
+            sw = sg
+        corr[i] = lam[i] * e_dot[i] + lam1[i] * root + w[i]
+        w_new[i] = w[i] + h * lam2[i] * sw
         if lam1[i] > lam1_min[i]:
             d = abs(si) - mu[i]
             rate = omega[i] * (1.0 if d > 0.0 else (-1.0 if d < 0.0 else 0.0))
@@ -392,15 +418,20 @@ class AdaptiveSuperTwisting(_TaskSpaceSMC):
 
         \\sigma_k &= \\dot e_k + \\Lambda e_k \\\\
         \\Lambda_{2,k} &= 2 \\epsilon \\Lambda_{1,k}, \\qquad \\mu_k = 4 s_\\mu \\Lambda_{1,k} T_e \\\\
-        v_k &= \\Lambda_{1,k} |\\sigma_k|^{1/2} \\mathrm{sign}(\\sigma_k) + w_k \\\\
+        v_k &= \\Lambda_{1,k}\\, \\psi_\\delta(\\sigma_k) + w_k \\\\
         u_k &= h^{-1}\\big(\\dot z_{2,d} - f + \\Lambda \\dot e_k + v_k\\big) \\\\
-        w_{k+1} &= w_k + dt\\, \\Lambda_{2,k}\\, \\mathrm{sign}(\\sigma_k) \\\\
+        w_{k+1} &= w_k + dt\\, \\Lambda_{2,k}\\, \\chi_\\delta(\\sigma_k) \\\\
         \\Lambda_{1,k+1} &= \\max\\Big(\\Lambda_{1,m},\\ \\Lambda_{1,k} + dt
             \\begin{cases} \\Omega\\, \\mathrm{sign}(|\\sigma_k| - \\mu_k) &
             \\Lambda_{1,k} > \\Lambda_{1,m} \\\\ \\eta & \\Lambda_{1,k} \\le \\Lambda_{1,m}
             \\end{cases}\\Big)
 
     ``s_mu`` is :attr:`ASTSMCGains.mu_scale` (1 in the thesis's (3.34)).
+    ``psi_delta(sigma) = |sigma|^(1/2) sign(sigma)`` and ``chi_delta(sigma) = sign(sigma)``
+    for ``|sigma| >= delta``; inside the band ``|sigma| < delta`` (``delta`` =
+    :attr:`ASTSMCGains.boundary_layer`, 0 by default: the thesis's (3.33) everywhere) they
+    are ``sigma / delta^(1/2)`` and ``sigma / delta``.  The adaptation always uses ``sigma``
+    itself.
 
     The ``max`` is a projection added to the discrete law: the continuous law (3.34)
     leaves the floor only by ``eta``; in discrete time a decreasing step could jump below
@@ -523,7 +554,7 @@ class AdaptiveSuperTwisting(_TaskSpaceSMC):
         lam1 = self._lambda1
         sigma, corr, lam2, mu, self._w, self._lambda1 = _super_twisting_step(
             e, e_dot, gn.lam, lam1, self._w, gn.lambda1_min, gn.epsilon, gn.omega, gn.eta,
-            gn.mu_scale * gn.sample_time, h,
+            gn.mu_scale * gn.sample_time, h, gn.boundary_layer,
         )  # fmt: skip
         u, u_ff = self._wrenches(x, a_d, corr)
         return SMCOutput(

@@ -8,6 +8,7 @@ fixed-step RK4 at 1 kHz while the controller output is held (zero-order hold).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -281,6 +282,67 @@ def test_boundary_layer_removes_the_chattering():
     assert np.sqrt(np.mean(np.diff(r.wrench[late], axis=0) ** 2)) < 1.0
 
 
+def simulate_delayed(ctrl, duration, x0, delay):
+    """As :func:`simulate` at rest at HOME, with the wrench reaching the platform ``delay``
+    cycles late (the feed-forward holds it before the first command arrives); errors (n, 6)."""
+    n = int(round(duration / DT))
+    x = np.array(x0, dtype=float)
+    queue: deque[np.ndarray] = deque()
+    errors = np.empty((n, 6))
+    for k in range(n):
+        out = ctrl.update(x, HOME, np.zeros(6), np.zeros(6), DT)
+        queue.append(out.wrench)
+        u = queue.popleft() if len(queue) > delay else out.feedforward
+        errors[k] = HOME - x[:6]
+        t = k * DT
+        k1 = _rhs(t, x, u, NOMINAL)
+        k2 = _rhs(t, x + 0.5 * DT * k1, u, NOMINAL)
+        k3 = _rhs(t, x + 0.5 * DT * k2, u, NOMINAL)
+        k4 = _rhs(t, x + DT * k3, u, NOMINAL)
+        x = x + DT / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return errors
+
+
+def test_astsmc_boundary_layer_removes_the_limit_cycle_a_dead_time_sustains():
+    """5 ms between command and platform: the super-twisting law keeps a limit cycle (its
+    gain grows without bound at sigma = 0); with the band the loop is linear near the
+    surface and converges (Boiko & Fridman 2005)."""
+    late = {}
+    for delta in (0.0, 0.01):
+        g = ASTSMCGains(boundary_layer=delta)
+        e = simulate_delayed(AdaptiveSuperTwisting(NOMINAL, gains=g), 3.0, start(), delay=5)
+        late[delta] = (np.ptp(e[2000:2500], axis=0).max(), np.ptp(e[2500:], axis=0).max())
+    first, last = late[0.0]
+    assert last > 5e-6 and last > 0.5 * first  # sustained, not decaying
+    assert late[0.01][1] < 1e-3 * last
+
+
+def test_astsmc_boundary_layer_step_by_hand():
+    """Inside the band: v = Lambda1 sigma / delta^(1/2) + w and w' = Lambda2 sigma / delta;
+    outside it the law is (3.33) unchanged; delta = 0 is the default."""
+    np.testing.assert_array_equal(ASTSMCGains().boundary_layer, np.zeros(6))
+    x = start(np.array([0.0, 0.0, -0.001, 0.0, 0.0, 0.0]))  # z: sigma = 0.01, the rest 0
+    init = np.array([11.0, 11, 11, 5, 5, 5])
+    plain = AdaptiveSuperTwisting(NOMINAL, gains=ASTSMCGains(lambda1_init=init))
+    ref = plain.update(x, HOME, np.zeros(6), np.zeros(6), DT)
+    for delta, inside in ((0.04, True), (0.005, False)):
+        ctrl = AdaptiveSuperTwisting(NOMINAL, gains=ASTSMCGains(lambda1_init=init, boundary_layer=delta))
+        out = ctrl.update(x, HOME, np.zeros(6), np.zeros(6), DT)
+        s = out.sigma[2]
+        assert s == pytest.approx(0.01)
+        if inside:
+            v = init[2] * s / math.sqrt(delta)
+            assert ctrl.integral[2] == pytest.approx(DT * out.lambda2[2] * s / delta, rel=1e-12)
+            _, e_dot = tracking_errors(x, HOME, np.zeros(6))
+            dx_u = platform_rhs(0.0, x, out.wrench, NOMINAL)[6:]
+            dx_ff = platform_rhs(0.0, x, out.feedforward, NOMINAL)[6:]
+            assert dx_u[2] - dx_ff[2] == pytest.approx(ctrl.gains.lam[2] * e_dot[2] + v, abs=1e-12)
+        else:
+            np.testing.assert_array_equal(out.wrench, ref.wrench)
+            np.testing.assert_array_equal(ctrl.integral, plain.integral)
+        np.testing.assert_array_equal(ctrl.lambda1, plain.lambda1)  # the adaptation uses sigma
+
+
 # --- gains: validation and hand-over ----------------------------------------------------------
 @pytest.mark.parametrize(
     ("kwargs", "name"),
@@ -298,6 +360,9 @@ def test_boundary_layer_removes_the_chattering():
         ({"mu_scale": float("inf")}, "mu_scale"),
         ({"lambda1_init": [1.0] * 6}, "lambda1_init"),
         ({"lam": "fast"}, "lam"),
+        ({"boundary_layer": -0.01}, "boundary_layer"),
+        ({"boundary_layer": [0.1] * 5}, "boundary_layer"),
+        ({"boundary_layer": np.nan}, "boundary_layer"),
     ],
 )
 def test_bad_astsmc_gains_name_the_field(kwargs, name):
