@@ -97,11 +97,10 @@ class StackGains:
         The ``J_dot xdot`` part of the cable acceleration is left out (``|xdot|^2 / l``,
         5e-3 m/s^2 on the circle (4.33)).  ``False`` is the thesis's stack.
     stretch_compensation : correct the encoder lengths for the elastic stretch before the
-        forward kinematics: ``l = l_enc + (f - f_home) l_enc / (E S)``, with ``f`` the
-        commanded tensions low-passed by ``stretch_filter`` and ``f_home`` the tensions at
-        homing (:meth:`Stack.reset`).  Encoders measure the unstretched cable; without the
-        correction the pose is off by the differences of the stretch (0.1-0.2 deg on the
-        MiCaRoSi along the circle (4.33)).  The filter keeps only the quasi-static stretch:
+        forward kinematics (:meth:`Stack.stretched_lengths`), with the commanded tensions
+        low-passed by ``stretch_filter``.  Encoders measure the unstretched cable; without
+        the correction the pose is off by the differences of the stretch (0.1-0.2 deg on
+        the MiCaRoSi along the circle (4.33)).  The filter keeps only the quasi-static stretch:
         with the raw commanded tensions the correction closes a fast positive loop (more
         pull, more stretch, a pose further away) and the stack diverged (measured).
     stretch_filter : time constant of that low-pass, s.
@@ -259,6 +258,9 @@ class Stack:
             / self.rho
         )
         self.home_tensions = np.full(robot.m, robot.tension.min)
+        # the encoder lengths minus the free lengths (the stretch at homing), m; from the
+        # homing pose (reset) or, without one, from the first sample
+        self._home_stretch: FloatArray | None = None
         self._kc_cap = 0.1 * min(mo.standstill_torque for mo in robot.motor_list)  # N m
         self._external = controller
         self.estimator = estimator
@@ -342,7 +344,39 @@ class Stack:
             self.home_tensions = check_vector("home_tensions", home_tensions, self.robot.m)
         elif pose is not None:
             self.home_tensions = self.hold_tensions(pose)
+        self._home_stretch = None
+        if pose is not None:
+            self._home_stretch = self._stretch(self.kin.lengths(np.asarray(pose, dtype=float)))
         self._build()
+
+    def _stretch(self, l_home: FloatArray) -> FloatArray:
+        """Elastic stretch (m,) m of cables of stretched length ``l_home`` under the home
+        tensions: ``s = l f / (E S + f)`` (Hooke's law on the free length ``l - s``)."""
+        f = self.home_tensions
+        return l_home * f / (1.0 / self._compliance + f)
+
+    def stretched_lengths(self, lengths: npt.ArrayLike, tensions: npt.ArrayLike) -> FloatArray:
+        """The cable lengths (m,) m that encoder lengths ``lengths`` (m,) m correspond to
+        under the tensions ``tensions`` (m,) N.
+
+        The drives are homed at a pose where they read the geometric (stretched) length
+        ``l_h`` under the home tensions ``f_h`` (:meth:`reset`), so an encoder length is
+        the free length plus the stretch at homing, ``l_enc = L + s_h`` with
+        ``s_h = l_h f_h / (E S + f_h)``.  Hooke's law on the free length gives the
+        stretched length ``l = L (1 + f / (E S)) = (l_enc - s_h)(1 + f / (E S))``.  Without a
+        homing pose the first sample's lengths stand for ``l_h``.  The first-order form
+        ``l_enc (1 + (f - f_h) / (E S))`` misses ``f_h (L - L_h) / (E S)``: 0.15 mm on a
+        MiCaRoSi cable 0.2 m longer than at homing under 60 N, 0.02 deg of yaw on the
+        circle (4.33) (measured).
+        """
+        m = self.robot.m
+        return self._stretched(check_vector("lengths", lengths, m), check_vector("tensions", tensions, m))
+
+    def _stretched(self, l_enc: FloatArray, f: FloatArray) -> FloatArray:
+        if self._home_stretch is None:
+            self._home_stretch = self._stretch(l_enc)
+        out: FloatArray = (l_enc - self._home_stretch) * (1.0 + f * self._compliance)
+        return out
 
     def hold_tensions(self, pose: npt.ArrayLike) -> FloatArray:
         """Tensions (m,) N this stack commands to hold ``pose`` at rest: the distribution of
@@ -357,13 +391,25 @@ class Stack:
             raise ValueError(f"pose {np.round(x, 4).tolist()}: no feasible tensions hold it at rest")
         return f
 
-    def update(self, measurement: Measurement, reference: TrajectoryPoint) -> StackOutput:
-        """One control cycle: measurement and desired motion in, drive command out."""
+    def update(
+        self,
+        measurement: Measurement,
+        reference: TrajectoryPoint,
+        external_wrench: FloatArray | None = None,
+    ) -> StackOutput:
+        """One control cycle: measurement and desired motion in, drive command out.
+
+        ``external_wrench`` (6,) is a wrench on the platform the controller knows (N, N m;
+        ``K_W``, moment about the platform origin): a disturbance observer's estimate, a
+        measured push, a known payload.  The cables are asked to cancel it: it is
+        subtracted from the controller's wrench before the tension distribution, so the
+        lumped perturbation the ASTSMC has to reject is only what is left of it.
+        """
         self._apply_pending()
         g = self._gains
         lengths = measurement.lengths
         if g.stretch_compensation:
-            lengths = lengths + (self._f_lp - self.home_tensions) * lengths * self._compliance
+            lengths = self._stretched(lengths, self._f_lp)  # the cycle's inputs are checked
         if self.estimator is not None:
             se = self.estimator.update(measurement)
             if not se.healthy:
@@ -394,6 +440,8 @@ class Stack:
             )
             wrench, sigma, lam1 = o.wrench, getattr(o, "s", np.full(6, math.nan)), np.full(6, math.nan)
             acc = np.asarray(getattr(o, "acceleration", reference.acceleration), dtype=float)
+        if external_wrench is not None:
+            wrench = wrench - check_vector("external_wrench", external_wrench, 6)
         _, J = self.kin.lengths_jacobian(pose)
         f, ok = self.td(-J.T, wrench)
         if not ok:

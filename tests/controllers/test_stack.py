@@ -195,6 +195,74 @@ def test_stretch_compensation_recovers_the_true_pose_on_elastic_cables():
     assert on < 0.2 * off, (on, off)
 
 
+def test_stretched_lengths_are_the_true_cable_lengths_far_from_homing():
+    """Along the circle on elastic cables, the encoder lengths with the true tensions give
+    the true cable lengths (to the encoder's resolution and the cables' damping force):
+    ``(l_enc - s_h)(1 + f / (E S))``.  The first-order form ``l_enc (1 + (f - f_h)/(E S))``
+    is off by ``f_h (L - L_h) / (E S)``, tens of micrometres once the cables have moved."""
+    elastic = ROBOT.replace(effects={"cable_elasticity": {}})
+    g = StackGains(astsmc=ASTSMCGains(sample_time=1e-3), axial_damping=150.0, stretch_compensation=True)
+    p0 = np.r_[0.15, -0.145, 0.85, 0.0, 0.0, 0.0]
+    stack = Stack(ROBOT, g)
+    stack.reset(p0)
+    drive = SimulatedDrive(elastic, pose=p0, tensions=stack.home_tensions)
+    drive.start()
+    drive.activate()
+    ea = ROBOT.cable.axial_stiffness
+    exact, first_order, moved = [], [], []
+    for k in range(4000):
+        meas = drive.read()
+        s = drive.plant.state
+        if k >= 1000 and k % 50 == 0:
+            true = stack.kin.lengths(s.pose)
+            exact.append(np.abs(stack.stretched_lengths(meas.lengths, s.tension) - true).max())
+            old = meas.lengths * (1.0 + (s.tension - stack.home_tensions) / ea)
+            first_order.append(np.abs(old - true).max())
+            moved.append(np.abs(true - stack.kin.lengths(p0)).max())
+        drive.write(stack.update(meas, smooth_circle(k * 1e-3, p0)).command)
+    assert max(moved) > 0.1  # the cables travelled
+    assert max(exact) < 1e-6, max(exact)
+    assert max(first_order) > 20 * max(exact)
+
+
+def test_a_known_external_wrench_is_cancelled_by_the_cables():
+    """A 20 N push along x from 0.2 s: told the push, the stack distributes the cancelling
+    tensions in the same cycle and the platform barely moves; not told, the ASTSMC has to
+    find it (about 2 cm of error with the default gains; its integral then holds the push)."""
+    pose = np.r_[0.05, -0.1, 0.85, 0.0, 0.0, 0.0]
+    push = np.r_[20.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    ev = {"events": [{"start": 0.2, "end": 5.0, "wrench": push.tolist()}]}
+    pushed = ROBOT.replace(effects={"external_wrench": ev})
+
+    def max_error(told: bool) -> tuple[float, float]:
+        stack = Stack(ROBOT)
+        stack.reset(pose)
+        drive = SimulatedDrive(pushed, pose=pose, tensions=stack.home_tensions)
+        drive.start()
+        drive.activate()
+        err = []
+        for _ in range(800):
+            meas = drive.read()
+            known = push if told and meas.t >= 0.2 else None
+            out = stack.update(meas, TrajectoryPoint.hold(pose), external_wrench=known)
+            drive.write(out.command)
+            err.append(np.linalg.norm(drive.plant.state.pose[:3] - pose[:3]))
+        return max(err), float(np.abs(stack.ctrl.integral[0]))
+
+    (told, w_told), (blind, w_blind) = max_error(True), max_error(False)
+    assert blind > 1e-4 and told < 0.05 * blind, (told, blind)
+    assert w_blind > 4.0 and w_told < 0.1 * w_blind  # 20 N / 2.6 kg = 7.7 m/s^2 in the integral
+    with pytest.raises(ValueError, match="external_wrench"):
+        Stack(ROBOT).update(drive_sample(), TrajectoryPoint.hold(pose), external_wrench=np.ones(5))
+
+
+def drive_sample() -> Measurement:
+    drive = SimulatedDrive(ROBOT)
+    drive.start()
+    drive.activate()
+    return drive.read()
+
+
 def test_stack_runs_on_the_dual_kf_ukf_estimator_instead_of_fk_and_differentiator():
     """Thesis §3.4 in the loop: the estimator supplies pose and rate; the circle is tracked."""
     from controllers.estimation import Estimator
