@@ -661,7 +661,8 @@ class OperatorPanels:
             f"Λ1 floor = [{_fmt_vec(g['lambda1_min'])}], ε = {float(g['epsilon']):.3g}, "
             f"μ scale = {float(g.get('mu_scale', 1.0)):.3g}",
             f"Ω = [{_fmt_vec(g['omega'])}]",
-            f"η = [{_fmt_vec(g['eta'])}]",
+            f"η = [{_fmt_vec(g['eta'])}]"
+            + (f", δ = [{_fmt_vec(g['boundary_layer'])}]" if any(g.get("boundary_layer") or ()) else ""),
             f"L = {float(g['differentiator_L']):.4g}, axial damping = {float(g['axial_damping']):.4g} N s/m, "
             f"reference {html.escape(str(g['tension_reference']))}"
             + (f", friction compensation λFC = {float(g['friction_lambda1']):.4g}, "

@@ -15,6 +15,7 @@ slider               GainsModel field     meaning (units)
 μ scale              ``mu_scale``         the band ``mu = 4 mu_scale Lambda_1 T_e`` of (3.34)
 Ω trans / rot        ``omega``            adaptation rate ``Omega_Lambda`` (3.34)
 η trans / rot        ``eta``              growth rate of ``Lambda_1`` at the floor (3.34)
+δ trans / rot        ``boundary_layer``   linear band around ``sigma = 0``, m/s, rad/s (0: off)
 L differentiator     ``differentiator_L`` Lipschitz constant of Levant's differentiator
 axial damping        ``axial_damping``    drum-mode damping injection, N s/m
 λFC1, λFC2           ``friction_lambda1``, adaptation law (3.15) of the static-friction
@@ -85,6 +86,7 @@ SLIDERS: tuple[SliderSpec, ...] = (
     ),
     *_pair("omega", "Ω", 1.0, 10000.0, 1.0, "adaptation rate Omega_Lambda (3.34)"),
     *_pair("eta", "η", 0.1, 100.0, 0.1, "growth rate of Lambda_1 at its floor (3.34)"),
+    *_pair("boundary_layer", "δ", 0.0, 1.0, 0.005, "linear band around sigma = 0, m/s or rad/s (0: off)"),
     SliderSpec(
         "differentiator_L",
         "L differentiator",

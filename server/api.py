@@ -33,6 +33,7 @@ from server.trajectories import Limits, TrajectoryError, TrajectoryRequest
 __all__ = ["create_app", "GainsModel", "ModeModel"]
 
 _Six = Annotated[list[Annotated[float, Field(gt=0, le=1e5)]], Field(min_length=6, max_length=6)]
+_SixOrZero = Annotated[list[Annotated[float, Field(ge=0, le=100)]], Field(min_length=6, max_length=6)]
 
 
 class _Strict(BaseModel):
@@ -49,6 +50,10 @@ class GainsModel(_Strict):
     mu_scale: float = Field(default=1.0, gt=0, le=100, description="band mu = 4 mu_scale Lambda1 T_e")
     omega: _Six = Field(description="adaptation rate Omega (6)")
     eta: _Six = Field(description="growth rate at the floor (6)")
+    boundary_layer: _SixOrZero = Field(
+        default_factory=lambda: [0.0] * 6,
+        description="half width of the linear band around sigma = 0, m/s and rad/s (6); 0: the thesis's law",
+    )
     differentiator_L: float = Field(gt=0, le=1e6, description="differentiator Lipschitz constant L")
     axial_damping: float = Field(ge=0, le=1e4, description="drum-mode damping, N s/m")
     tension_reference: Literal["lower", "mean", "upper"] = "mean"
@@ -65,7 +70,7 @@ class GainsModel(_Strict):
         a = ASTSMCGains(
             lam=np.asarray(self.lam), lambda1_min=np.asarray(self.lambda1_min), epsilon=self.epsilon,
             omega=np.asarray(self.omega), eta=np.asarray(self.eta), sample_time=current.astsmc.sample_time,
-            mu_scale=self.mu_scale,
+            mu_scale=self.mu_scale, boundary_layer=np.asarray(self.boundary_layer),
         )  # fmt: skip
         return StackGains(
             astsmc=a, differentiator_L=self.differentiator_L,

@@ -327,7 +327,7 @@ def gains_to_dict(g: StackGains) -> dict[str, Any]:
     return {
         "lam": a.lam.tolist(), "lambda1_min": a.lambda1_min.tolist(), "epsilon": a.epsilon,
         "mu_scale": a.mu_scale,
-        "omega": a.omega.tolist(), "eta": a.eta.tolist(),
+        "omega": a.omega.tolist(), "eta": a.eta.tolist(), "boundary_layer": a.boundary_layer.tolist(),
         "differentiator_L": float(np.mean(np.asarray(g.differentiator_L, dtype=float))),
         "axial_damping": g.axial_damping, "tension_reference": g.tension_reference.value,
         "drum_inertia": g.drum_inertia, "stretch_compensation": g.stretch_compensation,

@@ -26,6 +26,7 @@ GAINS = {
     "mu_scale": 1.0,
     "omega": [21.2] * 6,
     "eta": [1.0] * 6,
+    "boundary_layer": [0.0] * 6,
     "differentiator_L": 100.0,
     "axial_damping": 0.0,
     "tension_reference": "mean",

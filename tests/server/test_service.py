@@ -178,6 +178,22 @@ def test_friction_compensation_gains_round_trip_and_are_range_checked(running: R
     assert c.get("/gains").json()["friction_compensation"] is False
 
 
+def test_boundary_layer_gains_round_trip_and_are_range_checked(running: Running) -> None:
+    c = running.client
+    g = c.get("/gains").json()
+    assert g["boundary_layer"] == [0.0] * 6  # the thesis's law
+    band = [0.04, 0.04, 0.04, 0.1, 0.1, 0.1]
+    r = c.put("/gains", json={**g, "boundary_layer": band}, headers=running.auth)
+    assert r.status_code == 200 and r.json()["boundary_layer"] == band
+    assert c.get("/gains").json()["boundary_layer"] == band
+    older = {k: v for k, v in g.items() if k != "boundary_layer"}  # a client that predates it
+    assert c.put("/gains", json=older, headers=running.auth).json()["boundary_layer"] == [0.0] * 6
+    for wrong in ([-0.1] + band[1:], band[:5], [1e3] * 6, ["wide"] * 6):
+        bad = c.put("/gains", json={**g, "boundary_layer": wrong}, headers=running.auth)
+        assert bad.status_code == 422 and "boundary_layer" in bad.text
+    assert c.get("/gains").json()["boundary_layer"] == [0.0] * 6  # nothing half-applied
+
+
 @pytest.mark.parametrize(
     "change, reason",
     [
