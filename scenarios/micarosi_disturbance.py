@@ -19,34 +19,47 @@ EtherCAT cycle to the drive and one back) and the same 0.58 ms lag.  With the 6 
 torque path the loop diverges (measured; the thesis ran it on the real drives).
 
 Controller: the thesis's stack (FK -> differentiator -> ASTSMC + feed-forward -> closed
-form) with three additions the elastic, torque-driven robot needs, each a
-:class:`~controllers.stack.StackGains` field with its reason in its docstring: axial
-(drum-mode) damping, the drum inertia in the torque (``i / rho^2`` = 0.39 kg per cable,
-which the platform model lacks), and the elastic stretch correction of the encoder
-lengths.  Gains are stiffer than §4.2.6's (``epsilon = 0.3``, ``Omega = 21.213``): with
-those the 100 N steps (38 m/s^2 on the 2.6 kg platform) push the platform 0.4 m
-(measured), because ``Lambda1`` and the integral ``w`` rise too slowly; here
-``epsilon = 0.75`` (Table 3.3), ``Omega = 5000``, ``Lambda = 20 / 30`` 1/s and
-``Lambda1`` floors 30 / 40 (translation / rotation).  The encoders are homed at the start
-pose under the tensions the stack holds it with.
+form) with four additions the elastic, torque-driven robot needs, each a
+:class:`~controllers.stack.StackGains` / :class:`~controllers.smc.ASTSMCGains` field with
+its reason in its docstring: axial (drum-mode) damping, the drum inertia in the torque
+(``i / rho^2`` = 0.39 kg per cable, which the platform model lacks), the elastic stretch
+correction of the encoder lengths, and a boundary layer of the super-twisting law
+(``delta`` = 0.04 m/s translation, 0.1 rad/s rotation).  Gains are stiffer than §4.2.6's
+(``epsilon = 0.3``, ``Omega = 21.213``): with those the 100 N steps (38 m/s^2 on the
+2.6 kg platform) push the platform 0.4 m (measured), because ``Lambda1`` and the
+integral ``w`` rise too slowly; here ``epsilon = 0.75`` (Table 3.3), ``Omega = 5000``,
+``Lambda = 20 / 30`` 1/s and ``Lambda1`` floors 30 / 80 (translation / rotation).  The
+rotational floor is a factor 3 below the loop's limit (240 still holds, 320 oscillates
+at 0.4 deg; measured on a 4 s excerpt).  The encoders are homed at the start pose under
+the tensions the stack holds it with.
 
 Metrics, from the true (simulated) pose: ``max_pos_error_m`` and ``max_orient_error_deg``
 after the initial convergence (t >= 5 s), ``rms_pos_error_m``, ``convergence_time_s``
 (after which the error of the first 5 s stays below 0.01 m), ``min_tension_N`` and
 ``max_tension_N`` (true plant tensions, whole run); ``max_orient_error_fk_deg`` is the
 error of the pose the controller measures (FK of the encoders), which is what the
-thesis could plot (Fig. 4.46).  Thesis: within +-0.01 m and +-0.001 deg, converged in
-< 0.5 s.
+thesis could plot (Fig. 4.46); ``max_pos_error_between_events_m`` and
+``max_orient_error_between_events_deg`` leave out the second after each start and end
+of an event: the tracking accuracy on the circle.  Thesis: within +-0.01 m and
++-0.001 deg, converged in < 0.5 s.
 
-Why the orientation stays above 0.01 deg here (measured 0.37 deg peak, 0.03 deg RMS):
-the drums are in the platform's dynamics.  With ``i / rho^2 = 0.39 kg`` per cable the
-effective mass ``M + J^T diag(i / rho^2) J`` is far from block-diagonal on the MiCaRoSi
-(its platform points sit +-0.11 m above and below the origin), so a force through the
-origin also turns the platform: the 100 N step along x accelerates it by (7.1, 4.5,
-12.9) rad/s^2 at the start of the circle (``(M + J^T M_d J)^{-1} F``), 0.15 deg in the
-first 20 ms -- before the 2 ms dead time, the 0.6 ms lag and the drum mode let any
-torque answer.  Between the events the 2 ms torque-path delay sets a 0.03-0.06 deg
-limit cycle of the rotational loop (0.025 deg with 1 ms; friction changes it little).
+Why the orientation stays above 0.01 deg at the events (measured: 0.33 deg peak at the
+payload step, 0.14-0.30 deg at the push steps, 0.013 deg RMS; 0.03 deg between the
+events, where the peaks come every 3.1 s with the drums' reversals, four drums at a time:
+stiction; 0.008 deg without the friction effect on a 10 s excerpt): the drums are in the
+platform's dynamics. With ``i / rho^2 = 0.39 kg`` per cable the effective mass ``M + J^T
+diag(i / rho^2) J`` is far from block-diagonal on the MiCaRoSi (its platform points sit
++-0.11 m above and below the origin), so a force through the origin also
+turns the platform: the 100 N step along x accelerates it by (7.1, 4.5, 12.9) rad/s^2 at
+the start of the circle (``(M + J^T M_d J)^{-1} F``), and a step of cable tension can
+only reach the platform through the drum-on-cable mode (~60 Hz).  The bound: the
+scenario ``micarosi_disturbance_known`` tells the controller every wrench the moment it
+starts (an ideal disturbance observer; the cancelling torques still take the 2 ms
+torque path): it keeps the position within 1.1 mm and still turns the platform by up to
+0.19 deg at a step (measured).  No estimate of the pushes fed to this stack can do
+better, so the criterion of 0.01 deg is out of reach with steps on this drivetrain (the
+controller would have to shape the drums' transients itself); with pushes that rise
+over 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts).
 The criterion is kept as the issue states it, so the scenario reports ``passed: false``
 on orientation.
 """
@@ -89,7 +102,8 @@ def gains(dt: float) -> StackGains:
     return StackGains(
         astsmc=ASTSMCGains(
             sample_time=dt, epsilon=0.75, omega=np.full(6, 5000.0),
-            lam=20.0 * trans + 30.0 * rot, lambda1_min=30.0 * trans + 40.0 * rot,
+            lam=20.0 * trans + 30.0 * rot, lambda1_min=30.0 * trans + 80.0 * rot,
+            boundary_layer=0.04 * trans + 0.1 * rot,
         ),
         axial_damping=250.0, drum_inertia=True, stretch_compensation=True,
     )  # fmt: skip
@@ -104,6 +118,11 @@ def circle(t: float) -> TrajectoryPoint:
     return TrajectoryPoint(pose, vel, acc)
 
 
+def _peak(a: np.ndarray) -> float:
+    """Largest value of ``a``; NaN when it is empty (a run that diverged before 5 s)."""
+    return float(a.max()) if a.size else math.nan
+
+
 def _angle_deg(rpy: np.ndarray) -> np.ndarray:
     """Rotation angle (deg) of the roll-pitch-yaw rows ``rpy`` (N, 3) away from identity."""
     cf, sf = np.cos(rpy[:, 0]), np.sin(rpy[:, 0])
@@ -113,12 +132,41 @@ def _angle_deg(rpy: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0)))
 
 
+def known_wrench(t: float) -> np.ndarray:
+    """The external wrench of :data:`EVENTS` acting at time ``t`` (s), (6,) N and N m."""
+    w = np.zeros(6)
+    for e in EVENTS:
+        if e["start"] <= t < e["end"]:
+            w += np.asarray(e["wrench"], dtype=float)
+    return w
+
+
 @register("micarosi_disturbance", "thesis §4.2.6 in simulation: circle under payload and pushes", "micarosi")
 def run(
     robot: RobotConfig, seed: int = 0, out: Path | None = None, drive: str | DriveSpec | None = None
 ) -> ScenarioResult:
     """Run the scenario through the drive ``drive`` names (``None``: the robot file's
     choice, :func:`drivers.factory.make_drive`); see the module docstring."""
+    return _run(robot, seed, out, drive, known=False)
+
+
+@register(
+    "micarosi_disturbance_known",
+    "micarosi_disturbance with every push told to the controller: the bound for any observer",
+    "micarosi",
+)
+def run_known(
+    robot: RobotConfig, seed: int = 0, out: Path | None = None, drive: str | DriveSpec | None = None
+) -> ScenarioResult:
+    """:func:`run` with the external wrench of each event handed to the stack from the cycle
+    whose sample is the first inside the event (``Stack.update(external_wrench=...)``): what
+    an ideal disturbance observer could give.  The same metrics and criterion."""
+    return _run(robot, seed, out, drive, known=True)
+
+
+def _run(
+    robot: RobotConfig, seed: int, out: Path | None, drive: str | DriveSpec | None, known: bool
+) -> ScenarioResult:
     sim_robot = robot.replace(effects={**robot.effects, **EFFECTS})
     dt = robot.sample_times.control
     start = circle(0.0)
@@ -135,7 +183,7 @@ def run(
     drv.activate()
     try:
         for k in range(n):
-            o = stack.update(drv.read(), circle(T[k]))
+            o = stack.update(drv.read(), circle(T[k]), known_wrench(T[k]) if known else None)
             statuses.add(o.status)
             drv.write(o.command)
             s = plant.state
@@ -158,12 +206,18 @@ def run(
     rot_err = _angle_deg(true_pose[:, 3:])
     rot_err_fk = _angle_deg(fk_pose[:, 3:])
     settled = T >= min(5.0, 0.5 * DURATION_S)
+    calm = settled.copy()  # away from the events: a second after each start and end left out
+    for e in EVENTS:
+        for edge in (e["start"], e["end"]):
+            calm &= ~((T >= edge) & (T < edge + 1.0))
     early = np.nonzero((pos_err >= 0.01) & (T < 5.0))[0]
     conv = float(T[early[-1]] + dt) if early.size else 0.0
     metrics = {
-        "max_pos_error_m": float(pos_err[settled].max()),
-        "max_orient_error_deg": float(rot_err[settled].max()),
-        "max_orient_error_fk_deg": float(rot_err_fk[settled].max()),
+        "max_pos_error_m": _peak(pos_err[settled]),
+        "max_orient_error_deg": _peak(rot_err[settled]),
+        "max_orient_error_fk_deg": _peak(rot_err_fk[settled]),
+        "max_pos_error_between_events_m": _peak(pos_err[calm]),
+        "max_orient_error_between_events_deg": _peak(rot_err[calm]),
         "rms_pos_error_m": float(np.sqrt(np.mean(pos_err[settled] ** 2))),
         "rms_orient_error_deg": float(np.sqrt(np.mean(rot_err[settled] ** 2))),
         "convergence_time_s": conv,
@@ -179,17 +233,18 @@ def run(
         and metrics["min_tension_N"] >= robot.tension.min - 1e-6
         and metrics["max_tension_N"] <= robot.tension.max + 1e-6
     )
+    name = "micarosi_disturbance_known" if known else "micarosi_disturbance"
     figures: list[str] = []
     if out is not None:
-        figures.append(str(_plot(T, pos_err, rot_err, Path(out))))
+        figures.append(str(_plot(T, pos_err, rot_err, Path(out), name)))
     return ScenarioResult(
-        name="micarosi_disturbance", robot=robot.name, seed=seed, metrics=metrics, figures=figures,
+        name=name, robot=robot.name, seed=seed, metrics=metrics, figures=figures,
         passed=passed,
         notes="passes within 0.01 m and 0.01 deg (true pose) after 5 s with true tensions inside the limits",
     )  # fmt: skip
 
 
-def _plot(T: np.ndarray, pos_err: np.ndarray, rot_err: np.ndarray, out: Path) -> Path:
+def _plot(T: np.ndarray, pos_err: np.ndarray, rot_err: np.ndarray, out: Path, name: str) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -205,10 +260,11 @@ def _plot(T: np.ndarray, pos_err: np.ndarray, rot_err: np.ndarray, out: Path) ->
     for e in EVENTS:
         for a in ax:
             a.axvspan(e["start"], e["end"], color="0.85")
-    fig.suptitle("MiCaRoSi on the circle (4.33): payload 55-61 s, pushes 122-127 s and 143-155 s")
+    told = ", every wrench told to the controller" if name.endswith("known") else ""
+    fig.suptitle(f"MiCaRoSi on the circle (4.33): payload 55-61 s, pushes 122-127 s and 143-155 s{told}")
     fig.tight_layout()
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "micarosi_disturbance.png"
+    path = out / f"{name}.png"
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
