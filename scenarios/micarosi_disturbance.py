@@ -68,6 +68,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -79,7 +80,7 @@ from scenarios.runner import ScenarioResult, register
 
 DURATION_S = 160.0
 OMEGA = 0.5
-EVENTS = [
+EVENTS: list[dict[str, Any]] = [
     {"start": 55.0, "end": 61.0, "wrench": [0.0, 0.0, -50.0, 0.0, 0.0, 0.0]},
     {"start": 122.0, "end": 127.0, "wrench": [-100.0, 0.0, 0.0, 0.0, 0.0, 0.0]},
     {"start": 143.0, "end": 155.0, "wrench": [100.0, 0.0, 0.0, 0.0, 0.0, 0.0]},
