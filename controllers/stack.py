@@ -366,7 +366,7 @@ class Stack:
         stretched length ``l = L (1 + f / (E S)) = (l_enc - s_h)(1 + f / (E S))``.  Without a
         homing pose the first sample's lengths stand for ``l_h``.  The first-order form
         ``l_enc (1 + (f - f_h) / (E S))`` misses ``f_h (L - L_h) / (E S)``: 0.15 mm on a
-        MiCaRoSi cable 0.2 m longer than at homing under 60 N, 0.02 deg of yaw on the
+        MiCaRoSi cable homed under 60 N and now 0.2 m longer, 0.02 deg of yaw on the
         circle (4.33) (measured).
         """
         m = self.robot.m
@@ -409,7 +409,7 @@ class Stack:
         g = self._gains
         lengths = measurement.lengths
         if g.stretch_compensation:
-            lengths = self._stretched(lengths, self._f_lp)  # the cycle's inputs are checked
+            lengths = self._stretched(lengths, self._f_lp)  # 1 kHz path: no re-validation
         if self.estimator is not None:
             se = self.estimator.update(measurement)
             if not se.healthy:
