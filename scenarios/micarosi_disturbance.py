@@ -53,13 +53,19 @@ diag(i / rho^2) J`` is far from block-diagonal on the MiCaRoSi (its platform poi
 turns the platform: the 100 N step along x accelerates it by (7.1, 4.5, 12.9) rad/s^2 at
 the start of the circle (``(M + J^T M_d J)^{-1} F``), and a step of cable tension can
 only reach the platform through the drum-on-cable mode (~60 Hz).  The bound: the
-scenario ``micarosi_disturbance_known`` tells the controller every wrench the moment it
+scenario ``micarosi_disturbance_known`` tells the stack every wrench the moment it
 starts (an ideal disturbance observer; the cancelling torques still take the 2 ms
 torque path): it keeps the position within 1.1 mm and still turns the platform by up to
-0.19 deg at a step (measured).  No estimate of the pushes fed to this stack can do
-better, so the criterion of 0.01 deg is out of reach with steps on this drivetrain (the
-controller would have to shape the drums' transients itself); with pushes that rise
-over 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts).
+0.19 deg at a step (measured), so no estimate of the pushes fed to this stack reaches
+0.01 deg.  The time scale is the reason: with the torques held, the -100 N step alone
+turns the platform by 0.001 deg after 3 ms, 0.012 deg after 6 ms and 0.045 deg after
+10 ms (the 50 N payload: 0.0015 / 0.016 / 0.058 deg; :func:`held_torque_rotation`), so
+the cancelling tensions must be on the platform within about 5 ms of the start, while
+this stack's answer takes the sample (up to 1 ms), the 2.6 ms torque path and then the
+drum-on-cable mode (a quarter period ~4 ms) to arrive.  Meeting 0.01 deg at a step would
+take a controller that plans the drums' torque transients from a model of the elastic
+drivetrain, beyond the thesis's stack.  With pushes that rise over 0.5 s (cosine ramps)
+the events stay at 0.03-0.07 deg (measured on 10 s excerpts).
 The criterion is kept as the issue states it, so the scenario reports ``passed: false``
 on orientation.
 """
@@ -73,6 +79,8 @@ from typing import Any
 import numpy as np
 
 from cdpr.config import RobotConfig
+from cdpr.rotations import rpy_to_matrix
+from cdpr.signals import AxisMode, Command
 from controllers.smc import ASTSMCGains
 from controllers.stack import Stack, StackGains, TrajectoryPoint
 from drivers.factory import DriveSpec, make_drive, simulated_plant
@@ -153,7 +161,7 @@ def run(
 
 @register(
     "micarosi_disturbance_known",
-    "micarosi_disturbance with every push told to the controller: the bound for any observer",
+    "micarosi_disturbance with every push told to the stack: the bound for any observer",
     "micarosi",
 )
 def run_known(
@@ -161,8 +169,57 @@ def run_known(
 ) -> ScenarioResult:
     """:func:`run` with the external wrench of each event handed to the stack from the cycle
     whose sample is the first inside the event (``Stack.update(external_wrench=...)``): what
-    an ideal disturbance observer could give.  The same metrics and criterion."""
-    return _run(robot, seed, out, drive, known=True)
+    an ideal disturbance observer could give.  The same metrics and criterion, and
+    ``held_torque_orient_deg_{3,6,10}ms``: how far the -100 N step alone turns the platform
+    3, 6 and 10 ms after its start while no torque has answered yet
+    (:func:`held_torque_rotation`; the torque path alone takes 2.6 ms)."""
+    res = _run(robot, seed, out, drive, known=True)
+    turned = held_torque_rotation(robot, EVENTS[1]["wrench"], (0.003, 0.006, 0.010))
+    for after, deg in zip((3, 6, 10), turned, strict=True):
+        res.metrics[f"held_torque_orient_deg_{after}ms"] = deg
+    return res
+
+
+def held_torque_rotation(
+    robot: RobotConfig, wrench: list[float], after: tuple[float, ...], start: float = 0.2
+) -> list[float]:
+    """Rotation (deg) by which a step of ``wrench`` (6,) N, N m turns the simulated robot
+    ``after`` s after its start while the motor torques stay at the holding torques of the
+    start pose of the circle (no controller answers): the angle between the platform's
+    orientations with and without the step, the same plant (this scenario's effects)
+    and seed otherwise.  The lower bound of what any controller lets through in the time
+    its answer needs to reach the platform.
+    """
+    pose = circle(0.0).pose
+    holding = Stack(robot, gains(robot.sample_times.control))
+    tensions = holding.hold_tensions(pose)
+    tau = holding.rho * tensions
+    dt = robot.sample_times.control
+    n = int(round((start + max(after)) / dt)) + 2
+    runs = []
+    for w in ([0.0] * 6, list(wrench)):
+        ev = {"events": [{"start": start, "end": start + 10.0, "wrench": w}]}
+        sim = robot.replace(effects={**robot.effects, **EFFECTS, "external_wrench": ev})
+        drv = make_drive(sim, "sim", seed=0, pose=pose, tensions=tensions)
+        plant = simulated_plant(drv)
+        drv.start()
+        drv.activate()
+        t, rpy = np.empty(n), np.empty((n, 3))
+        try:
+            for k in range(n):
+                drv.read()
+                drv.write(Command.uniform(AxisMode.TORQUE, tau))
+                t[k], rpy[k] = plant.state.t, plant.state.pose[3:]
+        finally:
+            drv.stop()
+        runs.append((t, rpy))
+    (t, calm), (_, pushed) = runs
+    out = []
+    for a in after:
+        k = int(np.argmin(np.abs(t - (start + a))))
+        R = rpy_to_matrix(pushed[k]) @ rpy_to_matrix(calm[k]).T
+        out.append(float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))))
+    return out
 
 
 def _run(
