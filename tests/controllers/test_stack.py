@@ -167,6 +167,16 @@ def test_drum_inertia_adds_the_torque_that_accelerates_the_drums():
     np.testing.assert_allclose(taus[True] - taus[False], -(i / rho) * (J @ acc), rtol=1e-9, atol=1e-12)
 
 
+def homed_drive(plant_robot, stack: Stack, pose) -> SimulatedDrive:
+    """The simulated robot ``plant_robot`` homed at ``pose`` under the tensions ``stack`` holds it
+    with (``stack`` reset there), started and active."""
+    stack.reset(pose)
+    drive = SimulatedDrive(plant_robot, pose=pose, tensions=stack.home_tensions)
+    drive.start()
+    drive.activate()
+    return drive
+
+
 def test_stretch_compensation_recovers_the_true_pose_on_elastic_cables():
     """Hold a pose on the elastic plant while a 20 N load comes on: the encoders see the
     unstretched cable, so the forward kinematics is off by the change of stretch unless the
@@ -178,10 +188,7 @@ def test_stretch_compensation_recovers_the_true_pose_on_elastic_cables():
     def fk_error(on: bool) -> float:
         g = StackGains(astsmc=ASTSMCGains(sample_time=1e-3), axial_damping=150.0, stretch_compensation=on)
         stack = Stack(ROBOT, g)
-        stack.reset(pose)
-        drive = SimulatedDrive(elastic, pose=pose, tensions=stack.home_tensions)
-        drive.start()
-        drive.activate()
+        drive = homed_drive(elastic, stack, pose)
         err = []
         for k in range(1500):
             out = stack.update(drive.read(), TrajectoryPoint.hold(pose))
@@ -204,10 +211,7 @@ def test_stretched_lengths_are_the_true_cable_lengths_far_from_homing():
     g = StackGains(astsmc=ASTSMCGains(sample_time=1e-3), axial_damping=150.0, stretch_compensation=True)
     p0 = np.r_[0.15, -0.145, 0.85, 0.0, 0.0, 0.0]
     stack = Stack(ROBOT, g)
-    stack.reset(p0)
-    drive = SimulatedDrive(elastic, pose=p0, tensions=stack.home_tensions)
-    drive.start()
-    drive.activate()
+    drive = homed_drive(elastic, stack, p0)
     ea = ROBOT.cable.axial_stiffness
     exact, first_order, moved = [], [], []
     for k in range(4000):
@@ -236,10 +240,7 @@ def test_a_known_external_wrench_is_cancelled_by_the_cables():
 
     def max_error(told: bool) -> tuple[float, float]:
         stack = Stack(ROBOT)
-        stack.reset(pose)
-        drive = SimulatedDrive(pushed, pose=pose, tensions=stack.home_tensions)
-        drive.start()
-        drive.activate()
+        drive = homed_drive(pushed, stack, pose)
         err = []
         for _ in range(800):
             meas = drive.read()
