@@ -263,6 +263,11 @@ class OperatorPanels:
             self.g_drum.on_update(self._field_cb("drum_inertia", bool))
             self.g_stretch = gui.add_checkbox("stretch compensation", False, disabled=True)
             self.g_stretch.on_update(self._field_cb("stretch_compensation", bool))
+            self.g_friction_ff = gui.add_checkbox(
+                "friction feed-forward", False, disabled=True,
+                hint="drivetrain friction of the robot file at the reference speed (torque mode)",
+            )  # fmt: skip
+            self.g_friction_ff.on_update(self._field_cb("friction_feedforward", bool))
             self.g_friction = gui.add_checkbox(
                 "friction compensation", False, disabled=True,
                 hint="adaptive static-friction compensation (3.14)-(3.15), position mode only",
@@ -644,9 +649,11 @@ class OperatorPanels:
         self.g_reference.value = g["tension_reference"]
         self.g_drum.value = bool(g["drum_inertia"])
         self.g_stretch.value = bool(g["stretch_compensation"])
+        self.g_friction_ff.value = bool(g.get("friction_feedforward", False))
+        self.g_friction_ff.visible = "friction_feedforward" in g
         self.g_friction.value = bool(g.get("friction_compensation", False))
         self.g_friction.visible = "friction_compensation" in g
-        for h in (self.g_reference, self.g_drum, self.g_stretch, self.g_friction):
+        for h in (self.g_reference, self.g_drum, self.g_stretch, self.g_friction_ff, self.g_friction):
             h.disabled = self.view_only
         if self.latest is not None:
             self.gains_echo.content = self._echo_html(self.latest)
@@ -690,6 +697,7 @@ class OperatorPanels:
                 "tension_reference": self.g_reference,
                 "drum_inertia": self.g_drum,
                 "stretch_compensation": self.g_stretch,
+                "friction_feedforward": self.g_friction_ff,
             }[field]
             self._want(lambda g: {**g, field: cast(handle.value)})
 

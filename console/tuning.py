@@ -22,7 +22,8 @@ axial damping        ``axial_damping``    drum-mode damping injection, N s/m
                      ``friction_lambda2`` compensation (position mode), N m s/m per s; 1/s
 ===================  ===================  ===============================================
 
-plus the tension reference (``lower``/``mean``/``upper``), the two feed-forward switches
+plus the tension reference (``lower``/``mean``/``upper``), the feed-forward switches (drum inertia,
+friction) and the stretch compensation
 and the friction-compensation switch as a dropdown and checkboxes.  A slider move sets
 all axes of its group to the slider's value and sends the *whole* model (the service's ``PUT`` replaces it);
 the service range-checks every value and returns what it applied, which the console

@@ -29,6 +29,7 @@ import numpy.typing as npt
 
 from cdpr.arguments import check_vector
 from cdpr.config import RobotConfig
+from cdpr.drivetrain import friction_params_from_effect
 from cdpr.dynamics import feedforward_wrench
 from cdpr.kinematics import ForwardKinematics, SimplifiedKinematics
 from cdpr.rotations import euler_rates_to_world_rates
@@ -44,7 +45,10 @@ from controllers.friction import (
 from controllers.smc import AdaptiveSuperTwisting, ASTSMCGains
 from controllers.tension import RealTimeDistributor, Reference
 
-__all__ = ["OutputMode", "StackGains", "TrajectoryPoint", "StackOutput", "Stack", "TaskController"]
+__all__ = [
+    "OutputMode", "StackGains", "TrajectoryPoint", "StackOutput", "Stack", "TaskController",
+    "check_gains_for",
+]  # fmt: skip
 
 
 class TaskController(Protocol):
@@ -104,6 +108,21 @@ class StackGains:
         with the raw commanded tensions the correction closes a fast positive loop (more
         pull, more stretch, a pose further away) and the stack diverged (measured).
     stretch_filter : time constant of that low-pass, s.
+    friction_feedforward : torque mode: add the drivetrains' friction at the reference
+        speed, ``tau += -(f_v l_dot / rho + tau_c tanh(l_dot / (rho omega_w)))`` per drum
+        (``l_dot = J v_ref`` the cable speed the reference asks for, positive paying out;
+        ``f_v`` (N m s/rad) and ``tau_c`` (N m) the viscous and Coulomb friction of the
+        robot file's ``effects.friction`` at the motor, which ``cdpr diagnose`` writes when
+        it identifies them; ``omega_w`` = ``friction_width``).  A feed-forward, so it
+        cannot fight the task-space loop as the adaptive compensation did in torque mode
+        (see ``friction``).  Why: at the drums' reversals the Coulomb level flips; the
+        ASTSMC answers only after the error shows (0.021 deg of rotation on the MiCaRoSi
+        circle with 0.01 N m, 0.0075 deg with this term; 0.010 / 0.012 deg with ``tau_c``
+        30 % high / low; measured on 8 s excerpts).  ``False`` is the
+        thesis's stack; ``True`` needs ``effects.friction`` in the robot file.
+    friction_width : ``omega_w``, rad/s at the motor, of the ``tanh`` that replaces
+        ``sign`` in ``friction_feedforward`` (0.03 rad/s: 0.6 mm/s of cable on the
+        MiCaRoSi; 0.1 and 0.3 gave 0.009 and 0.013 deg in the measurement above).
     friction : gains of the adaptive static-friction compensation of thesis §3.2.1
         ((3.11)'s adaptive term with the modified signum (3.14) and the law (3.15)) per
         drivetrain, or ``None`` (off, the default).  It acts in position mode only, as
@@ -129,6 +148,8 @@ class StackGains:
     drum_inertia: bool = False
     stretch_compensation: bool = False
     stretch_filter: float = 0.1
+    friction_feedforward: bool = False
+    friction_width: float = 0.03
     friction: FrictionCompensationGains | None = None
 
     def __post_init__(self) -> None:
@@ -147,8 +168,20 @@ class StackGains:
             raise ValueError(f"fk_residual_tol: must be > 0, got {self.fk_residual_tol}")
         if not (math.isfinite(self.stretch_filter) and self.stretch_filter > 0):
             raise ValueError(f"stretch_filter: must be > 0 s, got {self.stretch_filter}")
+        if not (math.isfinite(self.friction_width) and self.friction_width > 0):
+            raise ValueError(f"friction_width: must be > 0 rad/s, got {self.friction_width}")
         if self.friction is not None and not isinstance(self.friction, FrictionCompensationGains):
             raise ValueError("friction: must be FrictionCompensationGains or None")
+
+
+def check_gains_for(robot: RobotConfig, gains: StackGains) -> None:
+    """``ValueError`` when ``gains`` ask for something ``robot`` does not model: the friction
+    feed-forward without ``effects.friction`` in the robot file."""
+    if gains.friction_feedforward and "friction" not in robot.effects:
+        raise ValueError(
+            f"friction_feedforward: robot '{robot.name}' has no effects.friction to take the "
+            "drivetrain friction from (identify it, e.g. with cdpr diagnose, or leave it off)"
+        )
 
 
 @dataclass(frozen=True)
@@ -262,6 +295,11 @@ class Stack:
         # homing pose (reset) or, without one, from the first sample
         self._home_stretch: FloatArray | None = None
         self._kc_cap = 0.1 * min(mo.standstill_torque for mo in robot.motor_list)  # N m
+        # the drivetrains' friction as the robot file models it (identified: cdpr diagnose)
+        self._drive_friction = (
+            friction_params_from_effect(robot.effects["friction"]) if "friction" in robot.effects else None
+        )
+        self._check_friction_source(self._gains)
         self._external = controller
         self.estimator = estimator
         self._build()
@@ -299,8 +337,12 @@ class Stack:
         """Swap the gains at the next :meth:`update` (thread-safe; never half-applied)."""
         if not isinstance(gains, StackGains):
             raise ValueError(f"gains: expected StackGains, got {type(gains).__name__}")
+        self._check_friction_source(gains)
         with self._lock:
             self._pending = gains
+
+    def _check_friction_source(self, gains: StackGains) -> None:
+        check_gains_for(self.robot, gains)
 
     def _apply_pending(self) -> None:
         with self._lock:
@@ -461,6 +503,15 @@ class Stack:
             tau = tau - self._drum * (J @ a_w)
         kc = None
         if g.output is OutputMode.TORQUE:
+            if g.friction_feedforward and self._drive_friction is not None:
+                v = reference.velocity
+                l_dot = J @ np.concatenate([v[:3], euler_rates_to_world_rates(z1[3:]) @ v[3:]])
+                fr = self._drive_friction
+                # motor speed -l_dot / rho (positive winding in); the friction opposes it
+                tau = tau - (
+                    fr.viscous * l_dot / self.rho
+                    + fr.coulomb * np.tanh(l_dot / (self.rho * g.friction_width))
+                )
             cmd = Command.uniform(AxisMode.TORQUE, tau)
         else:
             # (3.1): the desired lengths of the reference, shortened by the stretch the

@@ -25,7 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from cdpr.telemetry import StateMessage
 from controllers.friction import FrictionCompensationGains
 from controllers.smc import ASTSMCGains
-from controllers.stack import StackGains
+from controllers.stack import StackGains, check_gains_for
 from controllers.tension import Reference
 from server.service import Service, ServiceError, gains_to_dict
 from server.trajectories import Limits, TrajectoryError, TrajectoryRequest
@@ -59,6 +59,10 @@ class GainsModel(_Strict):
     tension_reference: Literal["lower", "mean", "upper"] = "mean"
     drum_inertia: bool = False
     stretch_compensation: bool = False
+    friction_feedforward: bool = Field(
+        default=False,
+        description="drivetrain friction at the reference speed (torque mode); needs effects.friction",
+    )
     friction_compensation: bool = Field(
         default=False, description="adaptive static-friction compensation (3.14)-(3.15), position mode only"
     )
@@ -77,6 +81,7 @@ class GainsModel(_Strict):
             tension_reference=Reference(self.tension_reference), output=current.output,
             fk_residual_tol=current.fk_residual_tol, axial_damping=self.axial_damping,
             drum_inertia=self.drum_inertia, stretch_compensation=self.stretch_compensation,
+            friction_feedforward=self.friction_feedforward, friction_width=current.friction_width,
             stretch_filter=current.stretch_filter,
             friction=replace(current.friction or FrictionCompensationGains(), lambda1=self.friction_lambda1,
                              lambda2=self.friction_lambda2) if self.friction_compensation else None,
@@ -248,6 +253,7 @@ def create_app(service: Service, token: str) -> FastAPI:
         """New gains, applied at the next cycle boundary."""
         try:
             new = g.to_gains(service.gains)
+            check_gains_for(service.robot, new)
         except ValueError as exc:
             raise HTTPException(422, str(exc)) from exc
         service.set_gains(new)

@@ -570,8 +570,12 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
                 traj = None
                 emit("trajectory", state="stopped", slot=int(traj_slot), reason="stop requested")
         elif op == "gains":
-            stack.set_gains(msg[1])
-            emit("gains", reason="gains changed at the next cycle")
+            try:
+                stack.set_gains(msg[1])
+            except ValueError as exc:  # the API checks first; never let a gain stop the loop
+                emit("rejected", reason=str(exc))
+            else:
+                emit("gains", reason="gains changed at the next cycle")
         elif op == "output":
             stack.set_gains(msg[1])
             emit("mode", output=msg[1].output.value)

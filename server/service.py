@@ -331,6 +331,7 @@ def gains_to_dict(g: StackGains) -> dict[str, Any]:
         "differentiator_L": float(np.mean(np.asarray(g.differentiator_L, dtype=float))),
         "axial_damping": g.axial_damping, "tension_reference": g.tension_reference.value,
         "drum_inertia": g.drum_inertia, "stretch_compensation": g.stretch_compensation,
+        "friction_feedforward": g.friction_feedforward,
         "friction_compensation": g.friction is not None,
         "friction_lambda1": (g.friction or FrictionCompensationGains()).lambda1,
         "friction_lambda2": (g.friction or FrictionCompensationGains()).lambda2,

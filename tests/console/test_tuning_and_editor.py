@@ -32,6 +32,7 @@ GAINS = {
     "tension_reference": "mean",
     "drum_inertia": False,
     "stretch_compensation": False,
+    "friction_feedforward": False,
     "friction_compensation": False,
     "friction_lambda1": 50.0,
     "friction_lambda2": 45.0,
@@ -42,7 +43,10 @@ def test_every_tunable_field_of_the_service_has_a_slider() -> None:
     from server.api import GainsModel  # the test may look at the service; the console may not
 
     # dropdown, checkboxes
-    switches = {"tension_reference", "drum_inertia", "stretch_compensation", "friction_compensation"}
+    switches = {
+        "tension_reference", "drum_inertia", "stretch_compensation", "friction_feedforward",
+        "friction_compensation",
+    }  # fmt: skip
     assert {s.field for s in SLIDERS} == set(GainsModel.model_fields) - switches
     for s in SLIDERS:
         assert 0 <= s.lo < s.hi and s.step > 0

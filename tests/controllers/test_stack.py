@@ -264,6 +264,62 @@ def drive_sample() -> Measurement:
     return drive.read()
 
 
+FRICTION = {"viscous": 2e-5, "coulomb": 0.01}  # N m s/rad, N m at the motor
+
+
+def test_friction_feedforward_adds_the_drivetrain_friction_at_the_reference_speed():
+    """First cycle at the reference pose: the torques differ by
+    -(f_v l_dot / rho + tau_c tanh(l_dot / (rho omega_w))) with l_dot = J v_ref."""
+    p = circle(0.0, np.r_[0.0, -0.15, 0.85])
+    vel = np.array([0.05, -0.03, 0.02, 0.01, -0.02, 0.03])
+    ref = TrajectoryPoint(p.pose, vel, np.zeros(6))
+    modelled = ROBOT.replace(effects={"friction": FRICTION})
+    lengths = Stack(ROBOT).kin.lengths(p.pose)
+    z = np.zeros(ROBOT.m)
+    meas = Measurement(t=0.0, lengths=lengths, velocities=z, torques=z, motor_angles=z)
+    taus = {}
+    for on in (False, True):
+        stack = Stack(modelled, StackGains(friction_feedforward=on, friction_width=0.05))
+        stack.reset(p.pose)
+        out = stack.update(meas, ref)
+        assert out.status == "ok"
+        taus[on] = out.command.setpoints
+    _, J = Stack(ROBOT).kin.lengths_jacobian(p.pose)
+    l_dot = J @ vel  # zero orientation: Euler rates are the angular velocity
+    rho = ROBOT.drums.radius
+    expect = -(FRICTION["viscous"] * l_dot / rho + FRICTION["coulomb"] * np.tanh(l_dot / (rho * 0.05)))
+    np.testing.assert_allclose(taus[True] - taus[False], expect, rtol=1e-9, atol=1e-12)
+    assert np.abs(expect).max() > 0.009  # the Coulomb level at these speeds
+
+
+def test_friction_feedforward_needs_a_friction_model_in_the_robot_file():
+    with pytest.raises(ValueError, match="friction_feedforward.*effects.friction"):
+        Stack(ROBOT, StackGains(friction_feedforward=True))
+    stack = Stack(ROBOT)
+    with pytest.raises(ValueError, match="friction_feedforward"):
+        stack.set_gains(StackGains(friction_feedforward=True))
+    assert stack.gains.friction_feedforward is False
+    with pytest.raises(ValueError, match="friction_width"):
+        StackGains(friction_width=0.0)
+
+
+def test_friction_feedforward_removes_the_error_at_the_drums_reversals():
+    """Circle on the plant with Coulomb friction (torque mode): the drums reverse four at a
+    time; told the friction, the stack's error there shrinks."""
+    rough = ROBOT.replace(effects={"friction": {"coulomb": 0.05, "static": 0.05}})
+    modelled = ROBOT.replace(effects={"friction": {"coulomb": 0.05}})
+
+    def worst(on: bool) -> float:
+        stack = Stack(modelled, StackGains(friction_feedforward=on))
+        drive = homed_drive(rough, stack, circle(0.0, np.r_[0.15, -0.145, 0.85]).pose)
+        errs, statuses, _ = run(stack, drive, 6.0, smooth_circle)
+        assert statuses == {"ok"}
+        return float(errs[2500:].max())
+
+    off, on = worst(False), worst(True)
+    assert on < 0.5 * off, (on, off)
+
+
 def test_stack_runs_on_the_dual_kf_ukf_estimator_instead_of_fk_and_differentiator():
     """Thesis §3.4 in the loop: the estimator supplies pose and rate; the circle is tracked."""
     from controllers.estimation import Estimator

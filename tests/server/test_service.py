@@ -194,6 +194,18 @@ def test_boundary_layer_gains_round_trip_and_are_range_checked(running: Running)
     assert c.get("/gains").json()["boundary_layer"] == [0.0] * 6  # nothing half-applied
 
 
+def test_friction_feedforward_is_refused_without_a_friction_model(running: Running) -> None:
+    """The service's robot file models no drivetrain friction: switching the feed-forward on
+    is a 422 naming it, and the loop keeps its gains."""
+    c = running.client
+    g = c.get("/gains").json()
+    assert g["friction_feedforward"] is False
+    bad = c.put("/gains", json={**g, "friction_feedforward": True}, headers=running.auth)
+    assert bad.status_code == 422 and "friction_feedforward" in bad.text and "effects.friction" in bad.text
+    assert c.get("/gains").json()["friction_feedforward"] is False
+    assert running.state()["lifecycle"] == "active"
+
+
 @pytest.mark.parametrize(
     "change, reason",
     [
