@@ -19,19 +19,21 @@ EtherCAT cycle to the drive and one back) and the same 0.58 ms lag.  With the 6 
 torque path the loop diverges (measured; the thesis ran it on the real drives).
 
 Controller: the thesis's stack (FK -> differentiator -> ASTSMC + feed-forward -> closed
-form) with four additions the elastic, torque-driven robot needs, each a
-:class:`~controllers.stack.StackGains` / :class:`~controllers.smc.ASTSMCGains` field with
-its reason in its docstring: axial (drum-mode) damping, the drum inertia in the torque
-(``i / rho^2`` = 0.39 kg per cable, which the platform model lacks), the elastic stretch
-correction of the encoder lengths, and a boundary layer of the super-twisting law
-(``delta`` = 0.04 m/s translation, 0.1 rad/s rotation).  Gains are stiffer than §4.2.6's
-(``epsilon = 0.3``, ``Omega = 21.213``): with those the 100 N steps (38 m/s^2 on the
-2.6 kg platform) push the platform 0.4 m (measured), because ``Lambda1`` and the
-integral ``w`` rise too slowly; here ``epsilon = 0.75`` (Table 3.3), ``Omega = 5000``,
-``Lambda = 20 / 30`` 1/s and ``Lambda1`` floors 30 / 80 (translation / rotation).  The
-rotational floor is a factor 3 below the loop's limit (240 still holds, 320 oscillates
-at 0.4 deg; measured on a 4 s excerpt).  The encoders are homed at the start pose under
-the tensions the stack holds it with.
+form) with five additions the elastic, torque-driven robot needs, each a
+:class:`~controllers.stack.StackGains` / :class:`~controllers.smc.ASTSMCGains` field
+with its reason in its docstring: axial (drum-mode) damping, the drum inertia in the
+torque (``i / rho^2`` = 0.39 kg per cable, which the platform model lacks), the elastic
+stretch correction of the encoder lengths, a boundary layer of the super-twisting law
+(``delta`` = 0.04 m/s translation, 0.1 rad/s rotation) and the drivetrain friction at
+the reference speed (the identified viscous and Coulomb levels,
+:data:`IDENTIFIED_FRICTION`). Gains are stiffer than §4.2.6's (``epsilon = 0.3``,
+``Omega = 21.213``): with those the 100 N steps (38 m/s^2 on the 2.6 kg platform) push
+the platform 0.4 m (measured), because ``Lambda1`` and the integral ``w`` rise too
+slowly; here ``epsilon = 0.75`` (Table 3.3), ``Omega = 5000``, ``Lambda = 20 / 30`` 1/s
+and ``Lambda1`` floors 30 / 80 (translation / rotation). The rotational floor is a
+factor 3 below the loop's limit (240 still holds, 320 oscillates at 0.4 deg; measured on
+a 4 s excerpt). The encoders are homed at the start pose under the tensions the stack
+holds it with.
 
 Metrics, from the true (simulated) pose: ``max_pos_error_m`` and ``max_orient_error_deg``
 after the initial convergence (t >= 5 s), ``rms_pos_error_m``, ``convergence_time_s``
@@ -43,32 +45,31 @@ thesis could plot (Fig. 4.46); ``max_pos_error_between_events_m`` and
 of an event: the tracking accuracy on the circle.  Thesis: within +-0.01 m and
 +-0.001 deg, converged in < 0.5 s.
 
-Why the orientation stays above 0.01 deg at the events (measured: 0.33 deg peak at the
-payload step, 0.14-0.30 deg at the push steps, 0.013 deg RMS; 0.03 deg between the
-events, where the peaks come every 3.1 s with the drums' reversals, four drums at a time:
-stiction; 0.008 deg without the friction effect on a 10 s excerpt): the drums are in the
-platform's dynamics. With ``i / rho^2 = 0.39 kg`` per cable the effective mass ``M + J^T
-diag(i / rho^2) J`` is far from block-diagonal on the MiCaRoSi (its platform points sit
-+-0.11 m above and below the origin), so a force through the origin also
-turns the platform: the 100 N step along x accelerates it by (7.1, 4.5, 12.9) rad/s^2 at
-the start of the circle (``(M + J^T M_d J)^{-1} F``), and a step of cable tension can
-only reach the platform through the drum-on-cable mode (~60 Hz).  The bound: the
-scenario ``micarosi_disturbance_known`` tells the stack every wrench the moment it
-starts (an ideal disturbance observer; the cancelling torques still take the 2 ms
-torque path): it keeps the position within 1.1 mm and still turns the platform by up to
-0.19 deg at a step (measured), so no estimate of the pushes fed to this stack reaches
-0.01 deg.  The time scale is the reason: with the torques held, the -100 N step alone
-turns the platform by 0.001 deg after 3 ms, 0.012 deg after 6 ms and 0.045 deg after
-10 ms (the 50 N payload: 0.0015 / 0.016 / 0.058 deg; :func:`held_torque_rotation`), so
-the cancelling tensions must be on the platform within about 5 ms of the start, while
-this stack's answer takes the sample (up to 1 ms), the 2.6 ms torque path and then the
-drum-on-cable mode (a quarter period ~4 ms) to arrive.  Meeting 0.01 deg at a step would
-take a controller that plans the drums' torque transients from a model of the elastic
-drivetrain, beyond the thesis's stack.  With pushes that rise over 0.5 s (cosine ramps)
-the events stay at 0.03-0.07 deg (measured on 10 s excerpts).
-The criterion is kept as the issue states it, so the scenario reports ``passed: false``
-on orientation.
-"""
+Why the orientation stays above 0.01 deg at the events (measured: 0.34 deg peak at the
+payload step, 0.14-0.31 deg at the push steps, 0.012 deg RMS; between the events 0.024
+deg under the -100 N push and 0.012 deg without load, the peaks at the drums' reversals,
+where the stiction the controller is not told of breaks away -- 0.021 deg without the
+friction feed-forward): the drums are in the platform's dynamics. With ``i / rho^2 =
+0.39 kg`` per cable the effective mass ``M + J^T diag(i / rho^2) J`` is far from
+block-diagonal on the MiCaRoSi (its platform points sit +-0.11 m above and below the
+origin), so a force through the origin also turns the platform: the 100 N step along x
+accelerates it by (7.1, 4.5, 12.9) rad/s^2 at the start of the circle (``(M + J^T M_d
+J)^{-1} F``), and a step of cable tension can only reach the platform through the
+drum-on-cable mode (~60 Hz). The bound: the scenario ``micarosi_disturbance_known``
+tells the stack every wrench the moment it starts (an ideal disturbance observer; the
+cancelling torques still take the 2 ms torque path): it keeps the position within 1.1 mm
+and still turns the platform by up to 0.19 deg at a step (measured), so no estimate of
+the pushes fed to this stack reaches 0.01 deg. The time scale is the reason: with the
+torques held, the -100 N step alone turns the platform by 0.001 deg after 3 ms, 0.012
+deg after 6 ms and 0.045 deg after 10 ms (the 50 N payload: 0.0015 / 0.016 / 0.058 deg;
+:func:`held_torque_rotation`), so the cancelling tensions must be on the platform within
+about 5 ms of the start, while this stack's answer takes the sample (up to 1 ms), the
+2.6 ms torque path and then the drum-on-cable mode (a quarter period ~4 ms) to arrive.
+Meeting 0.01 deg at a step would take a controller that plans the drums' torque
+transients from a model of the elastic drivetrain, beyond the thesis's stack. With
+pushes that rise over 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on
+10 s excerpts). The criterion is kept as the issue states it, so the scenario reports
+``passed: false`` on orientation."""
 
 from __future__ import annotations
 
@@ -105,6 +106,18 @@ EFFECTS = {
 }
 
 
+#: What the controller is told of the drivetrains' friction (robot file ``effects.friction``,
+#: motor side): the viscous and Coulomb levels of :data:`EFFECTS`, as a fit of the winch
+#: model (4.30) (:mod:`calibration.drivetrain`, ``cdpr diagnose``) recovers them; the
+#: stiction and the Stribeck curve stay unknown to it.
+IDENTIFIED_FRICTION = {"viscous": 2e-5, "coulomb": 0.01}
+
+
+def controller_robot(robot: RobotConfig) -> RobotConfig:
+    """The robot file the stack gets: the nominal one plus :data:`IDENTIFIED_FRICTION`."""
+    return robot.replace(effects={**robot.effects, "friction": dict(IDENTIFIED_FRICTION)})
+
+
 def gains(dt: float) -> StackGains:
     """The stack's parameters for this scenario (see the module docstring)."""
     trans, rot = np.array([1.0, 1, 1, 0, 0, 0]), np.array([0.0, 0, 0, 1, 1, 1])
@@ -114,7 +127,7 @@ def gains(dt: float) -> StackGains:
             lam=20.0 * trans + 30.0 * rot, lambda1_min=30.0 * trans + 80.0 * rot,
             boundary_layer=0.04 * trans + 0.1 * rot,
         ),
-        axial_damping=250.0, drum_inertia=True, stretch_compensation=True,
+        axial_damping=250.0, drum_inertia=True, stretch_compensation=True, friction_feedforward=True,
     )  # fmt: skip
 
 
@@ -191,7 +204,7 @@ def held_torque_rotation(
     its answer needs to reach the platform.
     """
     pose = circle(0.0).pose
-    holding = Stack(robot, gains(robot.sample_times.control))
+    holding = Stack(controller_robot(robot), gains(robot.sample_times.control))
     tensions = holding.hold_tensions(pose)
     tau = holding.rho * tensions
     dt = robot.sample_times.control
@@ -228,7 +241,8 @@ def _run(
     sim_robot = robot.replace(effects={**robot.effects, **EFFECTS})
     dt = robot.sample_times.control
     start = circle(0.0)
-    stack = Stack(robot, gains(dt))  # the controller knows only the nominal robot file
+    # the controller knows the nominal robot file and the identified friction levels only
+    stack = Stack(controller_robot(robot), gains(dt))
     stack.reset(start.pose)  # homed at the start pose under the stack's holding tensions
     drv = make_drive(sim_robot, drive, seed=seed, pose=start.pose, tensions=stack.home_tensions)
     plant = simulated_plant(drv)
