@@ -42,12 +42,13 @@ after the initial convergence (t >= 5 s), ``rms_pos_error_m``, ``convergence_tim
 error of the pose the controller measures (FK of the encoders), which is what the
 thesis could plot (Fig. 4.46); ``max_pos_error_between_events_m`` and
 ``max_orient_error_between_events_deg`` leave out the second after each start and end
-of an event: the tracking accuracy on the circle.  Thesis: within +-0.01 m and
+of an event (so they include the loaded circle during a push); ``..._no_event_...``
+leave out every event and the 3 s after it: the tracking accuracy on the circle.  Thesis: within +-0.01 m and
 +-0.001 deg, converged in < 0.5 s.
 
 Why the orientation stays above 0.01 deg at the events (measured: 0.34 deg peak at the
 payload step, 0.14-0.31 deg at the push steps, 0.012 deg RMS; between the events 0.024
-deg under the -100 N push and 0.012 deg without load, the peaks at the drums' reversals,
+deg under the -100 N push and 0.012 deg with no event, the peaks at the drums' reversals,
 where the stiction the controller is not told of breaks away -- 0.021 deg without the
 friction feed-forward): the drums are in the platform's dynamics. With ``i / rho^2 =
 0.39 kg`` per cable the effective mass ``M + J^T diag(i / rho^2) J`` is far from
@@ -279,9 +280,11 @@ def _run(
     rot_err_fk = _angle_deg(fk_pose[:, 3:])
     settled = T >= min(5.0, 0.5 * DURATION_S)
     calm = settled.copy()  # away from the events: a second after each start and end left out
+    free = settled.copy()  # no event acting, nor in the 3 s after one
     for e in EVENTS:
         for edge in (e["start"], e["end"]):
             calm &= ~((T >= edge) & (T < edge + 1.0))
+        free &= ~((T >= e["start"]) & (T < e["end"] + 3.0))
     early = np.nonzero((pos_err >= 0.01) & (T < 5.0))[0]
     conv = float(T[early[-1]] + dt) if early.size else 0.0
     metrics = {
@@ -290,6 +293,8 @@ def _run(
         "max_orient_error_fk_deg": _peak(rot_err_fk[settled]),
         "max_pos_error_between_events_m": _peak(pos_err[calm]),
         "max_orient_error_between_events_deg": _peak(rot_err[calm]),
+        "max_pos_error_no_event_m": _peak(pos_err[free]),
+        "max_orient_error_no_event_deg": _peak(rot_err[free]),
         "rms_pos_error_m": float(np.sqrt(np.mean(pos_err[settled] ** 2))),
         "rms_orient_error_deg": float(np.sqrt(np.mean(rot_err[settled] ** 2))),
         "convergence_time_s": conv,
