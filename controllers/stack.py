@@ -109,11 +109,18 @@ class StackGains:
         pull, more stretch, a pose further away) and the stack diverged (measured).
     stretch_filter : time constant of that low-pass, s.
     friction_feedforward : torque mode: add the drivetrains' friction at the reference
-        speed, ``tau += -(f_v l_dot / rho + tau_c tanh(l_dot / (rho omega_w)))`` per drum
-        (``l_dot = J v_ref`` the cable speed the reference asks for, positive paying out;
-        ``f_v`` (N m s/rad) and ``tau_c`` (N m) the viscous and Coulomb friction of the
-        robot file's ``effects.friction`` at the motor, which ``cdpr diagnose`` writes when
-        it identifies them; ``omega_w`` = ``friction_width``).  A feed-forward, so it
+        speed, ``tau += -(f_v w + tau_f(w) tanh(w / omega_w))`` per drum, ``w = l_dot /
+        rho`` (``l_dot = J v_ref`` the cable speed the reference asks for, positive paying
+        out; ``f_v`` (N m s/rad) the viscous friction of the robot file's
+        ``effects.friction`` at the motor, which ``cdpr diagnose`` writes when it
+        identifies it; ``omega_w`` = ``friction_width``).  The level is the robot file's
+        sliding law (:func:`cdpr.drivetrain.sliding_friction`): ``tau_f = tau_c`` (Coulomb,
+        N m), or with a Stribeck curve (``static`` ``tau_s > tau_c`` and
+        ``stribeck_velocity`` ``omega_s > 0``) ``tau_c + (tau_s - tau_c) exp(-(|w| /
+        omega_s)^delta)``.  Told the MiCaRoSi's stiction (0.013 N m, 0.5 rad/s) beside
+        its Coulomb level, the stack of ``micarosi_disturbance`` keeps the same tracking
+        without load (0.0122 deg vs 0.0123 deg; 0.019 vs 0.024 deg during the pushes):
+        that scenario tells it the Coulomb level only.  A feed-forward, so it
         cannot fight the task-space loop as the adaptive compensation did in torque mode
         (see ``friction``).  Why: at the drums' reversals the Coulomb level flips; the
         ASTSMC answers only after the error shows (0.021 deg of rotation on the MiCaRoSi
@@ -507,11 +514,14 @@ class Stack:
                 v = reference.velocity
                 l_dot = J @ np.concatenate([v[:3], euler_rates_to_world_rates(z1[3:]) @ v[3:]])
                 fr = self._drive_friction
-                # motor speed -l_dot / rho (positive winding in); the friction opposes it
-                tau = tau - (
-                    fr.viscous * l_dot / self.rho
-                    + fr.coulomb * np.tanh(l_dot / (self.rho * g.friction_width))
-                )
+                w_pay = l_dot / self.rho  # motor speed paying out (rad/s)
+                level: FloatArray | float = fr.coulomb
+                if fr.stribeck_velocity > 0.0 and fr.static > fr.coulomb:
+                    level = fr.coulomb + (fr.static - fr.coulomb) * np.exp(
+                        -((np.abs(w_pay) / fr.stribeck_velocity) ** fr.stribeck_exponent)
+                    )
+                # the friction opposes the motion; a positive motor torque winds in
+                tau = tau - (fr.viscous * w_pay + level * np.tanh(w_pay / g.friction_width))
             cmd = Command.uniform(AxisMode.TORQUE, tau)
         else:
             # (3.1): the desired lengths of the reference, shortened by the stretch the

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from cdpr.config import load_robot
+from cdpr.drivetrain import friction_params_from_effect, sliding_friction
 from cdpr.signals import AxisMode, Measurement
 from controllers.smc import ASTSMCGains
 from controllers.stack import OutputMode, Stack, StackGains, TrajectoryPoint
@@ -265,15 +266,22 @@ def drive_sample() -> Measurement:
 
 
 FRICTION = {"viscous": 2e-5, "coulomb": 0.01}  # N m s/rad, N m at the motor
+STRIBECK = {**FRICTION, "static": 0.013, "stribeck_velocity": 3.0}  # N m, rad/s
 
 
-def test_friction_feedforward_adds_the_drivetrain_friction_at_the_reference_speed():
+@pytest.mark.parametrize("friction", [FRICTION, STRIBECK], ids=["coulomb", "stribeck"])
+def test_friction_feedforward_adds_the_drivetrain_friction_at_the_reference_speed(
+    friction: dict[str, float],
+) -> None:
     """First cycle at the reference pose: the torques differ by
-    -(f_v l_dot / rho + tau_c tanh(l_dot / (rho omega_w))) with l_dot = J v_ref."""
+    -(f_v w + tau(w) tanh(w / omega_w)) with the motor speed w = J v_ref / rho and the
+    level tau(w) = tau_c + (tau_s - tau_c) exp(-(|w| / omega_s)^2) (tau_c without a
+    Stribeck curve): the plant's friction law (cdpr.drivetrain.sliding_friction) once
+    |w| >> omega_w."""
     p = circle(0.0, np.r_[0.0, -0.15, 0.85])
     vel = np.array([0.05, -0.03, 0.02, 0.01, -0.02, 0.03])
     ref = TrajectoryPoint(p.pose, vel, np.zeros(6))
-    modelled = ROBOT.replace(effects={"friction": FRICTION})
+    modelled = ROBOT.replace(effects={"friction": friction})
     lengths = Stack(ROBOT).kin.lengths(p.pose)
     z = np.zeros(ROBOT.m)
     meas = Measurement(t=0.0, lengths=lengths, velocities=z, torques=z, motor_angles=z)
@@ -286,10 +294,23 @@ def test_friction_feedforward_adds_the_drivetrain_friction_at_the_reference_spee
         taus[on] = out.command.setpoints
     _, J = Stack(ROBOT).kin.lengths_jacobian(p.pose)
     l_dot = J @ vel  # zero orientation: Euler rates are the angular velocity
-    rho = ROBOT.drums.radius
-    expect = -(FRICTION["viscous"] * l_dot / rho + FRICTION["coulomb"] * np.tanh(l_dot / (rho * 0.05)))
+    w = l_dot / ROBOT.drums.radius
+    level = np.full(ROBOT.m, friction["coulomb"])
+    if "static" in friction:
+        stribeck = np.exp(-((w / friction["stribeck_velocity"]) ** 2))
+        extra = (friction["static"] - friction["coulomb"]) * stribeck
+        level = level + extra
+        assert extra.max() > 1e-3  # the speeds sit on the Stribeck curve
+    expect = -(friction["viscous"] * w + level * np.tanh(w / 0.05))
     np.testing.assert_allclose(taus[True] - taus[False], expect, rtol=1e-9, atol=1e-12)
     assert np.abs(expect).max() > 0.009  # the Coulomb level at these speeds
+    fast = np.abs(w) > 0.3  # tanh(w / omega_w) = 1 to 1e-5
+    assert fast.sum() >= 4
+    fp = friction_params_from_effect(friction)
+    plant = [
+        -sliding_friction(wi, fp.viscous, fp.coulomb, fp.static, fp.stribeck_velocity, 2.0) for wi in w[fast]
+    ]
+    np.testing.assert_allclose((taus[True] - taus[False])[fast], plant, rtol=1e-4)
 
 
 def test_friction_feedforward_needs_a_friction_model_in_the_robot_file():
