@@ -66,8 +66,12 @@ deg after 6 ms and 0.045 deg after 10 ms (the 50 N payload: 0.0015 / 0.016 / 0.0
 :func:`held_torque_rotation`), so the cancelling tensions must be on the platform within
 about 5 ms of the start, while this stack's answer takes the sample (up to 1 ms), the
 2.6 ms torque path and then the drum-on-cable mode (a quarter period ~4 ms) to arrive.
-Meeting 0.01 deg at a step would take a controller that plans the drums' torque
-transients from a model of the elastic drivetrain, beyond the thesis's stack. With
+Meeting 0.01 deg at a step takes a controller that plans the drums' torque
+transients, beyond the thesis's stack; the robot allows it: the scenario
+``micarosi_step_transient`` (:mod:`scenarios.step_transient`) plans such transients on
+this simulated robot and, knowing the step 2 ms after its onset, holds the push to
+0.0037 deg and the payload to 0.0048 deg (with the drivetrain's viscous friction; with
+its stiction too the plan has to be corrected in the loop). With
 pushes that rise over 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on
 10 s excerpts). The criterion is kept as the issue states it, so the scenario reports
 ``passed: false`` on orientation."""
@@ -175,7 +179,7 @@ def run(
 
 @register(
     "micarosi_disturbance_known",
-    "micarosi_disturbance with every push told to the stack: the bound for any observer",
+    "micarosi_disturbance with every push told to the stack: the bound for any observer feeding it",
     "micarosi",
 )
 def run_known(

@@ -100,6 +100,7 @@ _MODULES = (
     "scenarios.observer",
     "scenarios.astsmc_vs_tsmc",
     "scenarios.micarosi_disturbance",
+    "scenarios.step_transient",
     "scenarios.friction",
     "scenarios.ukf_estimation",
     "scenarios.cables",
