@@ -417,14 +417,16 @@ def _plot(results: dict[str, StepTransient], replays: dict[str, FloatArray], dt:
         ax.semilogy(t_ms, np.maximum(replays[name], 1e-6), label="planned torques, stiction on")
         ax.semilogy(t_ms, np.maximum(r.angles_deg, 1e-6), label="planned torques (viscous friction)")
         ax.axhline(0.01, color="r", ls="--", lw=1, label="0.01 deg")
-        ax.set_title(f"{name}: step {STEPS[name]} N at t = 0, known after {KNOWN_AFTER_S * 1e3:.0f} ms")
+        w = ", ".join(f"{v:g}" for v in STEPS[name])
+        ax.set_title(f"{name}: step [{w}] N, N m; known after {KNOWN_AFTER_S * 1e3:.0f} ms", fontsize=9)
         ax.set_ylabel("rotation [deg]")
         ax.legend(fontsize=7)
         k0 = r.start_cycle - r.window_start_cycle
         steps = r.torques - r.hold_torques
-        t_u = (k0 + np.arange(steps.shape[0])) * dt * 1e3
-        axes[1, col].step(t_u, steps, where="post")
-        axes[1, col].set_ylabel("torque change [N m]")
+        steps = np.vstack([steps, steps[-1:]])  # the last row held to the end of the window
+        t_u = np.r_[k0 + np.arange(steps.shape[0] - 1), r.angles_deg.size - 1] * dt * 1e3
+        axes[1, col].step(t_u, steps, where="post", lw=0.8)
+        axes[1, col].set_ylabel("planned torque change [N m]")
         axes[1, col].set_xlabel("time after the step [ms]")
     fig.suptitle("MiCaRoSi: the best torque transient against micarosi_disturbance's steps")
     fig.tight_layout()
