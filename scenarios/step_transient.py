@@ -86,11 +86,10 @@ from scenarios.runner import ScenarioResult, register
 
 #: The two steps of ``micarosi_disturbance`` this scenario holds off.
 STEPS: dict[str, list[float]] = {"push": EVENTS[1]["wrench"], "payload": EVENTS[0]["wrench"]}
+#: A detector that needs two samples (the step shows in the first after its onset).
 KNOWN_AFTER_S = 0.002
 #: ``micarosi_disturbance``'s drivetrain friction (stiction included), N m and rad/s at the motor.
-SCENARIO_FRICTION = cast(
-    dict[str, float], EFFECTS["friction"]
-)  # a detector that needs two samples (the step shows in the first)
+SCENARIO_FRICTION = cast(dict[str, float], EFFECTS["friction"])
 
 
 @dataclass(frozen=True)
@@ -183,11 +182,11 @@ class _Problem:
         for name, val in (("horizon", horizon), ("tail", tail), ("start", start)):
             if not (math.isfinite(val) and val >= dt):
                 raise ValueError(f"{name}: must be at least one control period ({dt} s), got {val}")
+        for name, val in (("known_after", known_after), ("start", start)):
+            n = val / dt
+            if not (math.isfinite(n) and n >= -1e-9 and abs(n - round(n)) < 1e-6):
+                raise ValueError(f"{name}: a multiple of the control period {dt} s and >= 0, got {val}")
         delay = known_after / dt
-        if not (math.isfinite(delay) and delay >= -1e-9 and abs(delay - round(delay)) < 1e-6):
-            raise ValueError(
-                f"known_after: a multiple of the control period {dt} s and >= 0, got {known_after}"
-            )
         pose = circle(0.0).pose
         holding = Stack(controller_robot(robot), gains(dt))
         tensions = holding.hold_tensions(pose)

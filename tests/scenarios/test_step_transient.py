@@ -103,6 +103,7 @@ def test_a_planned_torque_transient_holds_off_the_push_that_held_torques_let_thr
         ({"known_after": 0.0015}, "known_after"),
         ({"known_after": -0.001}, "known_after"),
         ({"horizon": 0.0}, "horizon"),
+        ({"start": 0.2005}, "start"),
         ({"max_torque_step": -1.0}, "max_torque_step"),
         ({"iterations": 0}, "iterations"),
         ({"difference_step": float("inf")}, "difference_step"),
