@@ -12,7 +12,14 @@ from cdpr.signals import AxisMode, Command
 from controllers.stack import Stack
 from drivers.factory import make_drive, simulated_plant
 from scenarios.micarosi_disturbance import EFFECTS, circle, controller_robot, gains
-from scenarios.step_transient import PLANNING_FRICTION, STEPS, replay_transient, step_transient
+from scenarios.step_transient import (
+    PLANNING_FRICTION,
+    STEPS,
+    StepTransient,
+    _plot,
+    replay_transient,
+    step_transient,
+)
 
 ROBOT = load_robot("micarosi")
 START = 0.2
@@ -52,15 +59,24 @@ def _replay(
     return ang, fp
 
 
-def test_a_planned_torque_transient_holds_off_the_push_that_held_torques_let_through():
+@pytest.fixture(scope="module")
+def short_plan() -> StepTransient:
+    """A short budget (10 ms of free torques, 20 ms more counted, 3 programmes) against the
+    push, on the plant with viscous friction."""
+    return step_transient(
+        ROBOT, STEPS["push"], horizon=0.01, tail=0.02, iterations=3, start=START, friction=PLANNING_FRICTION
+    )
+
+
+def test_a_planned_torque_transient_holds_off_the_push_that_held_torques_let_through(
+    short_plan: StepTransient,
+) -> None:
     """A short budget (10 ms of free torques, 20 ms more counted, 3 programmes) on the plant
     with viscous friction: the -100 N push known 2 ms late turns the held platform by about
     0.4 deg in that window; the sequence found keeps it within 0.01 deg, the tensions and
     torques inside the limits, and replayed on a fresh plant (written out here) it gives
     exactly the figures reported.  With the stiction on, the same torques do worse."""
-    r = step_transient(
-        ROBOT, STEPS["push"], horizon=0.01, tail=0.02, iterations=3, start=START, friction=PLANNING_FRICTION
-    )
+    r = short_plan
     assert r.torques.shape == (10, ROBOT.m)
     assert r.start_cycle == int(round(START / 1e-3)) + 2
     assert r.held_orient_deg > 0.3
@@ -93,6 +109,18 @@ def test_a_planned_torque_transient_holds_off_the_push_that_held_torques_let_thr
     ang_rough, _ = _replay(STEPS["push"], r.hold_torques, r.torques, r.start_cycle, n, EFFECTS["friction"])
     np.testing.assert_allclose(rough, ang_rough[k0:], rtol=1e-9, atol=1e-12)
     assert rough.max() > r.orient_deg
+
+
+def test_the_figure_shows_both_steps(short_plan: StepTransient, tmp_path) -> None:
+    from PIL import Image
+
+    replays = {name: short_plan.angles_deg * 2.0 for name in ("push", "payload")}
+    path = _plot({"push": short_plan, "payload": short_plan}, replays, 1e-3, tmp_path / "fig")
+    assert path == tmp_path / "fig" / "micarosi_step_transient.png"
+    with Image.open(path) as im:
+        assert im.size == (1100, 600)
+        colours = np.unique(np.asarray(im.convert("RGB")).reshape(-1, 3), axis=0)
+        assert len(colours) > 50  # curves drawn, not a blank page
 
 
 @pytest.mark.parametrize(
