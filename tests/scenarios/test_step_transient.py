@@ -119,8 +119,10 @@ def test_the_figure_shows_both_steps(short_plan: StepTransient, tmp_path) -> Non
     assert path == tmp_path / "fig" / "micarosi_step_transient.png"
     with Image.open(path) as im:
         assert im.size == (1100, 600)
-        colours = np.unique(np.asarray(im.convert("RGB")).reshape(-1, 3), axis=0)
-        assert len(colours) > 50  # curves drawn, not a blank page
+        px = np.asarray(im.convert("RGB"))[:290].reshape(-1, 3).astype(int)  # the rotation panels
+    # the three rotation curves in matplotlib's first three colours: held, stiction, planned
+    for rgb in ((31, 119, 180), (255, 127, 14), (44, 160, 44)):
+        assert (np.abs(px - rgb).sum(axis=1) < 30).sum() > 200, rgb
 
 
 @pytest.mark.parametrize(
