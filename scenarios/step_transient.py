@@ -48,9 +48,10 @@ mechanics allow the criterion.  Replayed open loop with the stiction on, the sam
 torques give 0.17 and 0.37 deg: stiction (30 % above the Coulomb level, break-away at
 rest) decides which drums move, so a transient that meets 0.01 deg has to be planned
 and corrected in the loop, from the drums' encoders, which the thesis's stack does
-not do.  Planned on the plant with stiction directly, the same method reaches 0.006 to
-0.009 deg for the push and 0.012 to 0.05 deg for the payload, depending on its first
-trust radius (measured): a local method on a non-smooth plant.
+not do.  Planned on the plant with stiction directly, the same method reaches 0.005 to
+0.010 deg for the push and 0.012 to 0.054 deg for the payload, depending on its first
+trust radius and how fast the radius shrinks (measured, 10 to 30 programmes): a local
+method on a non-smooth plant.
 
 Metrics per wrench (``push``: the -100 N along x of 122 s, ``payload``: the -50 N of
 55 s): ``<name>_orient_deg`` (the peak rotation over the window with the torques found,
