@@ -37,7 +37,7 @@ from cdpr.telemetry import StateMessage
 from console.client import CommandQueue, RequestRefused, ServiceClient, ServiceUnreachable, ViewOnlyError
 from console.feed import FeedStatus
 from console.scene import RobotScene
-from console.tuning import SLIDERS, apply_slider, mu, same_gains, slider_range, slider_values
+from console.tuning import SLIDERS, ShownValues, apply_slider, mu, same_gains, slider_range, slider_values
 from console.waypoints import (
     HEADER,
     EditorError,
@@ -168,6 +168,7 @@ class OperatorPanels:
         self.applied: dict[str, Any] | None = None  # gains the service reported last
         self.desired: dict[str, Any] | None = None  # gains the sliders ask for, not yet applied
         self._gains_lock = threading.Lock()
+        self._shown = ShownValues()  # what each gain control shows, as far as the console knows
         self.latest: StateMessage | None = None
         self.stored: dict[int, dict[str, Any]] = {}
         self.own_requests: dict[int, dict[str, Any]] = {}
@@ -644,14 +645,13 @@ class OperatorPanels:
                 h.min = lo
             if hi > h.max:
                 h.max = hi
-            h.value = vals[spec.key]
+            self._shown.show(h, spec.key, vals[spec.key])
             h.disabled = self.view_only
-        self.g_reference.value = g["tension_reference"]
-        self.g_drum.value = bool(g["drum_inertia"])
-        self.g_stretch.value = bool(g["stretch_compensation"])
-        self.g_friction_ff.value = bool(g.get("friction_feedforward", False))
+        fields = self._field_handles()
+        self._shown.show(fields["tension_reference"], "tension_reference", g["tension_reference"])
+        for name in ("drum_inertia", "stretch_compensation", "friction_feedforward", "friction_compensation"):
+            self._shown.show(fields[name], name, bool(g.get(name, False)))
         self.g_friction_ff.visible = "friction_feedforward" in g
-        self.g_friction.value = bool(g.get("friction_compensation", False))
         self.g_friction.visible = "friction_compensation" in g
         for h in (self.g_reference, self.g_drum, self.g_stretch, self.g_friction_ff, self.g_friction):
             h.disabled = self.view_only
@@ -685,21 +685,29 @@ class OperatorPanels:
         def cb(event: Any) -> None:
             if event.client is None:  # our own echo of an applied value
                 return
-            self._want(lambda g: apply_slider(g, key, float(self.sliders[key].value)))
+            v = float(self.sliders[key].value)  # read once: a worker may show the service's next
+            self._shown.record(key, v)
+            self._want(lambda g: apply_slider(g, key, v))
 
         return cb
+
+    def _field_handles(self) -> dict[str, Any]:
+        """The gain controls that are not sliders, by their ``GainsModel`` field."""
+        return {
+            "tension_reference": self.g_reference,
+            "drum_inertia": self.g_drum,
+            "stretch_compensation": self.g_stretch,
+            "friction_feedforward": self.g_friction_ff,
+            "friction_compensation": self.g_friction,
+        }
 
     def _field_cb(self, field: str, cast: Callable[[Any], Any]) -> Callable[[Any], None]:
         def cb(event: Any) -> None:
             if event.client is None:
                 return
-            handle = {
-                "tension_reference": self.g_reference,
-                "drum_inertia": self.g_drum,
-                "stretch_compensation": self.g_stretch,
-                "friction_feedforward": self.g_friction_ff,
-            }[field]
-            self._want(lambda g: {**g, field: cast(handle.value)})
+            v = cast(self._field_handles()[field].value)
+            self._shown.record(field, v)
+            self._want(lambda g: {**g, field: v})
 
         return cb
 

@@ -42,7 +42,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["SliderSpec", "SLIDERS", "slider_values", "apply_slider", "slider_range", "mu", "same_gains"]
+__all__ = [
+    "SliderSpec", "SLIDERS", "slider_values", "apply_slider", "slider_range", "mu", "same_gains",
+    "ShownValues",
+]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -200,3 +203,33 @@ def mu(lambda1: list[float], sample_time: float, scale: float = 1.0) -> list[flo
     service's ``mu_scale``) for the adapted gain ``lambda1`` (6,) and the control sample
     time ``T_e`` s."""
     return [4.0 * scale * float(x) * sample_time for x in lambda1]
+
+
+class ShownValues:
+    """What the console last knows each gain control to show, so that showing the service's
+    gains never overwrites an operator's move that is still on its way.
+
+    viser sets a control's value when the browser's message arrives and runs its callback
+    later, on a thread pool; a worker that puts the applied gains back on the controls in
+    between would overwrite the new value before the callback reads it, and the move would
+    be lost (two quick arrow-key steps of a slider gave one).  So the callbacks
+    :meth:`record` the value they read, and :meth:`show` writes a control only when it
+    still shows what was recorded or written last; otherwise the operator has moved it,
+    its callback follows and asks for the new value.
+    """
+
+    def __init__(self) -> None:
+        self._last: dict[str, Any] = {}
+
+    def record(self, key: str, value: Any) -> None:
+        """The operator's value of control ``key``, as its callback read it."""
+        self._last[key] = value
+
+    def show(self, handle: Any, key: str, value: Any) -> bool:
+        """Put ``value`` on ``handle`` (anything with a ``value`` attribute) unless it was moved
+        since the last :meth:`record` or :meth:`show` of ``key``; whether it was written."""
+        if key in self._last and handle.value != self._last[key]:
+            return False
+        handle.value = value
+        self._last[key] = handle.value  # as the control holds it (a slider may round)
+        return True

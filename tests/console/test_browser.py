@@ -296,6 +296,32 @@ def test_moving_a_gain_slider_changes_the_gain_the_service_reports(served: Serve
         served.http.put("/gains", json=g0, headers=served.auth)
 
 
+def test_the_gain_checkboxes_change_what_the_service_applies(served: Served, operator: Page) -> None:
+    """Each switch of the Tune tab that the service accepts here turns its field on, and off
+    again (the friction-compensation box raised in its callback before and did nothing)."""
+    page = operator.page
+    g0 = served.http.get("/gains").json()
+    try:
+        page.get_by_role("tab", name="Tune").click()
+        for label, key in (
+            ("drum inertia feed-forward", "drum_inertia"),
+            ("stretch compensation", "stretch_compensation"),
+            ("friction compensation", "friction_compensation"),
+        ):
+            box = page.get_by_role("checkbox", name=label, exact=True)
+            assert _poll(lambda box=box: box.is_enabled()), label
+            before = bool(served.http.get("/gains").json()[key])
+            assert box.is_checked() == before, label
+            for want in (not before, before):
+                box.click()
+                on = _poll(lambda k=key, w=want: served.http.get("/gains").json()[k] == w, 10)
+                assert on, (label, want)
+        assert operator.errors == [], operator.errors
+    finally:
+        page.get_by_role("tab", name="Operate").click()
+        served.http.put("/gains", json=g0, headers=served.auth)
+
+
 def test_estop_in_the_page_stops_the_robot_and_the_page_can_reset_it(served: Served, operator: Page) -> None:
     page = operator.page
     served.wait(lambda s: s["lifecycle"] == "active")

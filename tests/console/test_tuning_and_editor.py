@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from console.tuning import SLIDERS, apply_slider, mu, same_gains, slider_range, slider_values
+from console.tuning import SLIDERS, ShownValues, apply_slider, mu, same_gains, slider_range, slider_values
 from console.waypoints import (
     EditorError,
     circle_points,
@@ -151,3 +152,23 @@ def test_circle_starts_at_the_pose_and_is_the_thesis_circle() -> None:
     np.testing.assert_allclose(p[:, 2:], np.tile(start[2:], (len(t), 1)))
     with pytest.raises(EditorError):
         circle_points([0.0] * 5)
+
+
+def test_showing_the_applied_gains_keeps_a_move_whose_callback_has_not_run() -> None:
+    """Two quick steps of a slider (10 -> 10.5 -> 11): the first is applied and shown back
+    while the browser's second value is already on the control but its callback has not
+    read it yet; showing 10.5 must not overwrite 11, and once the callback has recorded 11
+    the service's values are shown again."""
+    handle = SimpleNamespace(value=10.0)
+    shown = ShownValues()
+    assert shown.show(handle, "lam_trans", 10.0) and handle.value == 10.0
+    handle.value = 10.5  # first step: viser sets the value, then the callback runs
+    shown.record("lam_trans", 10.5)
+    handle.value = 11.0  # second step arrives; its callback is still queued
+    assert not shown.show(handle, "lam_trans", 10.5)  # the first step's echo
+    assert handle.value == 11.0
+    shown.record("lam_trans", 11.0)  # the second callback
+    assert shown.show(handle, "lam_trans", 11.0) and handle.value == 11.0
+    assert shown.show(handle, "lam_trans", 12.0) and handle.value == 12.0  # the service's own change
+    other = SimpleNamespace(value="mean")
+    assert shown.show(other, "tension_reference", "upper") and other.value == "upper"  # keys apart
