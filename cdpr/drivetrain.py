@@ -50,6 +50,8 @@ __all__ = [
     "FrictionParams",
     "friction_params_from_effect",
     "sliding_friction",
+    "stribeck_level",
+    "stribeck_levels",
     "sign_star",
     "schedule_levels",
     "winch_acceleration",
@@ -188,10 +190,28 @@ def sliding_friction(
     """
     if omega == 0.0:
         return 0.0
-    level = tau_c
+    return viscous * omega + math.copysign(stribeck_level(omega, tau_c, tau_s, omega_s, delta), omega)
+
+
+@numba.njit(cache=True)
+def stribeck_level(omega: float, tau_c: float, tau_s: float, omega_s: float, delta: float) -> float:
+    """The sliding-friction level (N m) at the speed ``omega`` (rad/s, either sign):
+    ``tau_c + (tau_s - tau_c) exp(-|omega/omega_s|^delta)``, or ``tau_c`` without a Stribeck
+    curve (``omega_s = 0`` or ``tau_s <= tau_c``).  The magnitude in :func:`sliding_friction`."""
     if omega_s > 0.0 and tau_s > tau_c:
-        level = tau_c + (tau_s - tau_c) * math.exp(-((abs(omega) / omega_s) ** delta))
-    return viscous * omega + math.copysign(level, omega)
+        return tau_c + (tau_s - tau_c) * math.exp(-((abs(omega) / omega_s) ** delta))
+    return tau_c
+
+
+@numba.njit(cache=True)
+def stribeck_levels(
+    omega: FloatArray, tau_c: float, tau_s: float, omega_s: float, delta: float
+) -> FloatArray:
+    """:func:`stribeck_level` of every speed of ``omega`` (n,) rad/s, (n,) N m."""
+    out = np.empty(omega.shape[0])
+    for i in range(omega.shape[0]):
+        out[i] = stribeck_level(omega[i], tau_c, tau_s, omega_s, delta)
+    return out
 
 
 def sign_star(l_dot: npt.ArrayLike, f: npt.ArrayLike, k_c: npt.ArrayLike) -> FloatArray:

@@ -29,7 +29,7 @@ import numpy.typing as npt
 
 from cdpr.arguments import check_vector
 from cdpr.config import RobotConfig
-from cdpr.drivetrain import friction_params_from_effect
+from cdpr.drivetrain import friction_params_from_effect, stribeck_levels
 from cdpr.dynamics import feedforward_wrench
 from cdpr.kinematics import ForwardKinematics, SimplifiedKinematics
 from cdpr.rotations import euler_rates_to_world_rates
@@ -306,7 +306,9 @@ class Stack:
         self._drive_friction = (
             friction_params_from_effect(robot.effects["friction"]) if "friction" in robot.effects else None
         )
-        self._check_friction_source(self._gains)
+        if self._drive_friction is not None:  # compiled now, not in the first cycle that asks
+            stribeck_levels(np.zeros(robot.m), 0.0, 0.0, 0.0, 2.0)
+        check_gains_for(robot, self._gains)
         self._external = controller
         self.estimator = estimator
         self._build()
@@ -344,12 +346,9 @@ class Stack:
         """Swap the gains at the next :meth:`update` (thread-safe; never half-applied)."""
         if not isinstance(gains, StackGains):
             raise ValueError(f"gains: expected StackGains, got {type(gains).__name__}")
-        self._check_friction_source(gains)
+        check_gains_for(self.robot, gains)
         with self._lock:
             self._pending = gains
-
-    def _check_friction_source(self, gains: StackGains) -> None:
-        check_gains_for(self.robot, gains)
 
     def _apply_pending(self) -> None:
         with self._lock:
@@ -505,21 +504,24 @@ class Stack:
         c = g.axial_damping
         if c > 0.0:
             tau = tau + self.rho * c * (measurement.velocities - J @ xbar[6:])
+        feedforward_friction = (
+            g.output is OutputMode.TORQUE and g.friction_feedforward and self._drive_friction is not None
+        )
+        if g.drum_inertia or feedforward_friction:
+            E = euler_rates_to_world_rates(z1[3:])  # Euler rates -> angular velocity, once
         if g.drum_inertia:
-            a_w = np.concatenate([acc[:3], euler_rates_to_world_rates(z1[3:]) @ acc[3:]])
+            a_w = np.concatenate([acc[:3], E @ acc[3:]])
             tau = tau - self._drum * (J @ a_w)
         kc = None
         if g.output is OutputMode.TORQUE:
-            if g.friction_feedforward and self._drive_friction is not None:
-                v = reference.velocity
-                l_dot = J @ np.concatenate([v[:3], euler_rates_to_world_rates(z1[3:]) @ v[3:]])
+            if feedforward_friction:
                 fr = self._drive_friction
-                w_pay = l_dot / self.rho  # motor speed paying out (rad/s)
-                level: FloatArray | float = fr.coulomb
-                if fr.stribeck_velocity > 0.0 and fr.static > fr.coulomb:
-                    level = fr.coulomb + (fr.static - fr.coulomb) * np.exp(
-                        -((np.abs(w_pay) / fr.stribeck_velocity) ** fr.stribeck_exponent)
-                    )
+                assert fr is not None
+                v = reference.velocity
+                w_pay = (J @ np.concatenate([v[:3], E @ v[3:]])) / self.rho  # motor speed paying out, rad/s
+                level = stribeck_levels(
+                    w_pay, fr.coulomb, fr.static, fr.stribeck_velocity, fr.stribeck_exponent
+                )
                 # the friction opposes the motion; a positive motor torque winds in
                 tau = tau - (fr.viscous * w_pay + level * np.tanh(w_pay / g.friction_width))
             cmd = Command.uniform(AxisMode.TORQUE, tau)
