@@ -85,8 +85,6 @@ from typing import Any
 import numpy as np
 
 from cdpr.config import RobotConfig
-from cdpr.rotations import rpy_to_matrix
-from cdpr.signals import AxisMode, Command
 from controllers.smc import ASTSMCGains
 from controllers.stack import Stack, StackGains, TrajectoryPoint
 from drivers.factory import DriveSpec, make_drive, simulated_plant
@@ -208,36 +206,12 @@ def held_torque_rotation(
     and seed otherwise.  The lower bound of what any controller lets through in the time
     its answer needs to reach the platform.
     """
-    pose = circle(0.0).pose
-    holding = Stack(controller_robot(robot), gains(robot.sample_times.control))
-    tensions = holding.hold_tensions(pose)
-    tau = holding.rho * tensions
+    # the plant machinery is step_transient's, which builds on this module: imported here
+    from scenarios.step_transient import held_rotation
+
     dt = robot.sample_times.control
-    n = int(round((start + max(after)) / dt)) + 2
-    runs = []
-    for w in ([0.0] * 6, list(wrench)):
-        ev = {"events": [{"start": start, "end": start + 10.0, "wrench": w}]}
-        sim = robot.replace(effects={**robot.effects, **EFFECTS, "external_wrench": ev})
-        drv = make_drive(sim, "sim", seed=0, pose=pose, tensions=tensions)
-        plant = simulated_plant(drv)
-        drv.start()
-        drv.activate()
-        t, rpy = np.empty(n), np.empty((n, 3))
-        try:
-            for k in range(n):
-                drv.read()
-                drv.write(Command.uniform(AxisMode.TORQUE, tau))
-                t[k], rpy[k] = plant.state.t, plant.state.pose[3:]
-        finally:
-            drv.stop()
-        runs.append((t, rpy))
-    (t, calm), (_, pushed) = runs
-    out = []
-    for a in after:
-        k = int(np.argmin(np.abs(t - (start + a))))
-        R = rpy_to_matrix(pushed[k]) @ rpy_to_matrix(calm[k]).T
-        out.append(float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))))
-    return out
+    angles = held_rotation(robot, wrench, max(after), start)  # one per period from the onset
+    return [float(angles[int(round(a / dt))]) for a in after]
 
 
 def _run(

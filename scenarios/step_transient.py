@@ -249,6 +249,22 @@ def replay_transient(
     return ang, f
 
 
+def held_rotation(
+    robot: RobotConfig, wrench: list[float], window: float, start: float = 0.2, seed: int = 0,
+    friction: dict[str, float] | None = None,
+) -> FloatArray:  # fmt: skip
+    """Rotation (deg) per sample, from the onset of a step of ``wrench`` (6,) N, N m at
+    ``start`` s to ``window`` s after it, while the motor torques stay at the holding
+    torques (no controller answers); the plant and the arguments of :func:`step_transient`.
+    The lower bound of what any controller lets through in the time its answer needs."""
+    dt = robot.sample_times.control
+    if not (math.isfinite(window) and window >= dt):
+        raise ValueError(f"window: must be at least one control period ({dt} s), got {window}")
+    p = _Problem(robot, wrench, 0.0, dt, window, start, seed, friction)  # 1 + window / dt samples
+    _, ang, _ = p.trial(None)
+    return ang
+
+
 def step_transient(
     robot: RobotConfig,
     wrench: list[float],

@@ -17,6 +17,7 @@ from scenarios.step_transient import (
     STEPS,
     StepTransient,
     _plot,
+    held_rotation,
     replay_transient,
     step_transient,
 )
@@ -151,3 +152,15 @@ def test_a_replay_needs_one_row_of_torques_per_cycle_and_every_motor():
         replay_transient(ROBOT, STEPS["push"], np.zeros((5, 7)))
     with pytest.raises(ValueError, match="torques"):
         replay_transient(ROBOT, STEPS["push"], np.full((5, 8), np.nan))
+
+
+def test_the_held_rotation_needs_a_window_of_a_period_at_least():
+    with pytest.raises(ValueError, match="window"):
+        held_rotation(ROBOT, STEPS["push"], 0.0)
+    assert held_rotation(ROBOT, STEPS["push"], 0.001).shape == (2,)  # the onset and one period
+
+
+def test_a_held_push_turns_the_platform_from_nothing_at_the_onset_ever_more():
+    angles = held_rotation(ROBOT, STEPS["push"], 0.006)
+    assert angles[0] == 0.0 and np.all(np.diff(angles) > 0.0)
+    assert 0.005 < angles[-1] < 0.05  # deg after 6 ms: the lower bound the scenario quotes
