@@ -7,7 +7,10 @@ numpy implementation of the same model (RK4 on ``cdpr.kinematics`` and
 ``cdpr.dynamics``, all cables taut, no friction) run in the same process, and the
 ratio.  The finite-element cables (effect ``fem_cable``, ``--elements`` points per
 cable) have no numpy baseline; their line compares with the elastic plant of the same
-run instead, and gives the mean coupling iterations per internal step.
+run instead, and gives the mean coupling iterations per internal step.  Last, one
+write + read of the simulated drive per period in torque mode and in position mode
+(the drives' cascade at every internal step), the latter beside the same cascade in
+numpy array operations (:class:`NumpyCascadeDrive`), whose samples must be equal.
 
 Run: ``python benchmarks/plant.py [--seconds S] [--robot NAME] [--elements N]``
 """
@@ -24,6 +27,8 @@ from cdpr.dynamics import coriolis_vector, gravity_wrench, mass_matrix
 from cdpr.kinematics import cable_lengths, jacobian
 from cdpr.plant import Plant
 from cdpr.rotations import world_rates_to_euler_rates
+from drivers.base import AxisMode
+from drivers.simulated import SimulatedDrive
 
 
 class NumpyPlant:
@@ -151,32 +156,91 @@ def fem_line(plant: Plant, steps: int, elastic_median: float | None = None) -> f
 
 
 def drive_cycle(robot: RobotConfig, seconds: float) -> None:
-    """One read + write of the SimulatedDrive per control period, torque and position modes."""
-    from drivers.base import AxisMode, Command
-    from drivers.simulated import SimulatedDrive
+    """One read + write of the SimulatedDrive per control period, torque and position modes.
+
+    Position mode runs the drives' cascade at every internal step; its baseline is the
+    same cascade written with numpy array operations and the plant's checked ``step``
+    and full ``measure`` at every step (the implementation before the compiled
+    ``_cascade_step``), run on the same commands: the samples must be equal.
+    """
+    from drivers.base import Command
 
     T = robot.sample_times.control
     steps = int(round(seconds / T))
-    for mode in (AxisMode.TORQUE, AxisMode.POSITION):
-        drive = SimulatedDrive(robot)
+    samples: dict[str, np.ndarray] = {}
+    medians: dict[str, float] = {}
+    for mode, cls in (
+        (AxisMode.TORQUE, SimulatedDrive),
+        (AxisMode.POSITION, SimulatedDrive),
+        (AxisMode.POSITION, NumpyCascadeDrive),
+    ):
+        drive = cls(robot)
         drive.start()
         drive.activate()
         meas = drive.read()
         hold = drive.plant.hold_torques
         l0 = meas.lengths.copy()
         times = np.empty(steps)
+        angles = np.empty((steps, robot.m))
         for k in range(steps):
             s = np.sin(2 * np.pi * 1.5 * k * T + np.arange(robot.m))
             sp = hold * (1 + 0.05 * s) if mode is AxisMode.TORQUE else l0 + 2e-4 * s
             t0 = time.perf_counter_ns()
             drive.write(Command.uniform(mode, sp))
-            drive.read()
+            m = drive.read()
             times[k] = time.perf_counter_ns() - t0
+            angles[k] = m.motor_angles
         med, p99 = np.median(times) / 1e3, np.percentile(times, 99) / 1e3
+        name = f"{cls.__name__} {mode.name.lower()}"
+        samples[name] = angles
+        extra = ""
+        if cls is NumpyCascadeDrive:
+            fast = f"SimulatedDrive {mode.name.lower()}"
+            same = np.array_equal(samples[fast], angles)
+            verdict = "equal" if same else "DIFFER"
+            extra = f" | compiled cascade {med / medians[fast]:4.1f}x faster, samples {verdict}"
+        medians[name] = med
         print(
-            f"SimulatedDrive {mode.name.lower():<8} write+read median {med:7.1f} us p99 {p99:7.1f} us"
-            f" -> real-time factor {T * 1e6 / med:6.1f}x ({drive.plant.dt * 1e6:.0f} us internal step)"
+            f"{name:<26} write+read median {med:7.1f} us p99 {p99:7.1f} us"
+            f" -> real-time factor {T * 1e6 / med:6.1f}x ({drive.plant.dt * 1e6:.0f} us internal step){extra}"
         )
+
+
+class NumpyCascadeDrive(SimulatedDrive):
+    """Baseline: the drives' cascade as numpy array operations, checked plant calls."""
+
+    def _advance(self) -> None:
+        if self._passthrough:
+            self._sp, self._ff = self._cmd_sp.copy(), self._cmd_ff.copy()
+        else:
+            for i in range(self.m):
+                out = self._chan[i]([self._cmd_sp[i], self._cmd_ff[i]])
+                self._sp[i], self._ff[i] = out[0], out[1]
+        pos = self._modes == int(AxisMode.POSITION)
+        trq = self._modes == int(AxisMode.TORQUE)
+        theta_sp = np.where(pos, (self._home - self._sp) / self._rho, 0.0)
+        theta_prev = np.where(pos, self._theta_sp_prev, 0.0)
+        w_ff = (theta_sp - theta_prev) / self._Tc if self.gains.velocity_feedforward else 0.0
+        w_vel = -self._sp / self._rho
+        ff = np.where(~trq, self._ff, 0.0)
+        n, h = self._n_sub, self.plant.dt
+        ki_h = self._kv / self._ti * h
+        for j in range(n):
+            th_sp = theta_prev + (theta_sp - theta_prev) * ((j + 1) / n)
+            w_sp = np.where(pos, self._kp * (th_sp - self._theta) + w_ff, w_vel)
+            w_sp = np.clip(w_sp, -self._omega_max, self._omega_max)
+            e = w_sp - self._omega
+            tau_c = self._kv * e + self._integ + ff
+            tau = np.where(trq, self._sp, tau_c)
+            grow = ki_h * e
+            windup = ((tau_c >= self._limit) & (grow > 0)) | ((tau_c <= -self._limit) & (grow < 0))
+            self._integ = self._integ + np.where(~trq & ~windup, grow, 0.0)
+            self._tau = tau
+            self.plant.step(tau, duration=h)
+            if j < n - 1:
+                pm = self.plant.measure()
+                self._theta, self._omega = pm.motor_angle, pm.motor_velocity
+        self._theta_sp_prev = np.where(pos, theta_sp, self._theta_sp_prev)
 
 
 def main() -> None:

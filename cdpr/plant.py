@@ -199,13 +199,19 @@ def correlated_noise(rng: np.random.Generator, cov: FloatArray, size: int | None
     ``xi = T sqrt(Lambda) r`` with the eigen-decomposition ``cov = T Lambda T^T`` and
     ``r ~ N(0, I)``; ``size`` draws a stack ``(size, n)``.
     """
-    lam, T = np.linalg.eigh(cov)
-    if lam.min() < -1e-12 * max(1.0, float(lam.max())):
-        raise ValueError("noise covariance must be positive semi-definite")
-    scale = T * np.sqrt(np.clip(lam, 0.0, None))
+    scale = _noise_factor(cov)
     n = cov.shape[0]
     r = rng.standard_normal(n if size is None else (size, n))
     out: FloatArray = r @ scale.T
+    return out
+
+
+def _noise_factor(cov: FloatArray) -> FloatArray:
+    """``T sqrt(Lambda)`` of ``cov = T Lambda T^T``; ``ValueError`` unless positive semi-definite."""
+    lam, T = np.linalg.eigh(cov)
+    if lam.min() < -1e-12 * max(1.0, float(lam.max())):
+        raise ValueError("noise covariance must be positive semi-definite")
+    out: FloatArray = T * np.sqrt(np.clip(lam, 0.0, None))
     return out
 
 
@@ -1993,6 +1999,7 @@ class Plant:
         self._neg_limit = -p.torque_limit
         self._n_control = max(1, int(round(self._dt_control / self.dt)))
         self._impacts = 0.0
+        self._noise_factors: dict[int, tuple[FloatArray, FloatArray]] = {}
         self.t = 0.0
         self.tensions0 = f0
         self.pose0 = pose0
@@ -2060,6 +2067,23 @@ class Plant:
                 raise ValueError(f"duration must be > 0, got {duration}")
             n = max(1, int(round(T / h)))
             h = T / n if internal_step is not None else h
+        self._integrate(tau, h, n)
+
+    def step_internal(self, torque: FloatArray) -> None:
+        """Advance by one internal step ``dt`` with the motor torques ``torque`` held.
+
+        The fast path of :meth:`step` for a caller that closes its own loop at every
+        internal step (the simulated drive's cascade, 80 steps per 10 ms period):
+        ``torque`` must be a float array of shape (m,) in N m (not checked); it is
+        saturated to the torque limits like :meth:`step`'s, and a non-finite torque
+        raises ``ValueError`` with nothing moved.
+        """
+        if not math.isfinite(float(torque @ torque)):
+            raise ValueError(f"torque must be finite, got {torque.tolist()}")
+        self._integrate(np.minimum(np.maximum(torque, self._neg_limit), self._limit), self.dt, 1)
+
+    def _integrate(self, tau: FloatArray, h: float, n: int) -> None:
+        """``n`` steps of ``h`` s with the saturated torques ``tau`` held."""
         fem = self._fem
         if fem is not None:
             _advance_fem(
@@ -2169,32 +2193,66 @@ class Plant:
             stuck=self._sw[1] > 0.5,
         )
 
+    def motor_feedback(self) -> tuple[FloatArray, FloatArray]:
+        """The motor encoders' angles (rad, noise and quantisation as in :meth:`measure`)
+        and the motor velocities (rad/s), without the rest of a measurement.
+
+        Draws the same noise as :meth:`measure` (that of the force sensors and the IMU
+        too, discarded), so a run that reads either way has the same random stream.
+        """
+        th = self._encoder_angles()
+        self._other_noise()
+        m = self.params.m
+        return th, self._y[13 + m : 13 + 2 * m].copy()
+
+    def _encoder_angles(self) -> FloatArray:
+        s = self.params.sensors
+        th: FloatArray = self._y[13 : 13 + self.params.m].copy()
+        if s.encoder_cov is not None:
+            th = th + self._noise(s.encoder_cov)
+        if s.counts_per_rev > 0:
+            q = 2.0 * math.pi / s.counts_per_rev
+            th = np.round(th / q) * q
+        return th
+
+    def _other_noise(self) -> tuple[FloatArray | None, FloatArray | None]:
+        """The force sensors' and the IMU's noise draws (after the encoders')."""
+        s = self.params.sensors
+        force = self._noise(s.force_cov) if s.force and s.force_cov is not None else None
+        imu = self._noise(s.imu_cov) if s.imu and s.imu_cov is not None else None
+        return force, imu
+
+    def _noise(self, cov: FloatArray) -> FloatArray:
+        """:func:`correlated_noise` with the covariance's factor computed once."""
+        cached = self._noise_factors.get(id(cov))
+        if cached is None or cached[0] is not cov:
+            cached = (cov, _noise_factor(cov))
+            self._noise_factors[id(cov)] = cached
+        out: FloatArray = self.rng.standard_normal(cov.shape[0]) @ cached[1].T
+        return out
+
     def measure(self) -> PlantMeasurement:
         """Sensor readings now (draws noise from the plant's generator)."""
         p = self.params
         s = p.sensors
         m = p.m
         y = self._y
-        th = y[13 : 13 + m].copy()
-        if s.encoder_cov is not None:
-            th = th + correlated_noise(self.rng, s.encoder_cov)
-        if s.counts_per_rev > 0:
-            q = 2.0 * math.pi / s.counts_per_rev
-            th = np.round(th / q) * q
+        th = self._encoder_angles()
+        force_noise, imu_noise = self._other_noise()
         force = None
         if s.force:
             force = self._out[:m].copy()
             if s.force_bias is not None:
                 force = force + s.force_bias
-            if s.force_cov is not None:
-                force = force + correlated_noise(self.rng, s.force_cov)
+            if force_noise is not None:
+                force = force + force_noise
         imu = None
         if s.imu:
             R = _quat_to_R(y[3:7])
             sf = self._out[m : m + 3] + np.array([0.0, 0.0, p.gravity])
             imu = np.concatenate([R.T @ sf, R.T @ y[10:13]]) + s.imu_bias
-            if s.imu_cov is not None:
-                imu = imu + correlated_noise(self.rng, s.imu_cov)
+            if imu_noise is not None:
+                imu = imu + imu_noise
         return PlantMeasurement(
             t=self.t,
             motor_angle=th,

@@ -97,6 +97,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Literal, get_args
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -754,7 +755,7 @@ class SimulatedDrive(Drive):
         cas = ~trq
         theta_sp = np.where(pos, (self._home - self._sp) / self._rho, 0.0)
         theta_prev = np.where(pos, self._theta_sp_prev, 0.0)
-        w_ff = (theta_sp - theta_prev) / self._Tc if self.gains.velocity_feedforward else 0.0
+        w_ff = (theta_sp - theta_prev) / self._Tc if self.gains.velocity_feedforward else np.zeros(m)
         w_vel = -self._sp / self._rho
         ff = np.where(cas, self._ff, 0.0)
         plant = self.plant
@@ -766,19 +767,50 @@ class SimulatedDrive(Drive):
             plant.step(self._tau, duration=self._Tc, internal_step=self._natural_dt)
             return
         ki_h = self._kv / self._ti * h
+        integ = self._integ.copy()  # updated in place by the kernel
         for j in range(n):
-            th_sp = theta_prev + (theta_sp - theta_prev) * ((j + 1) / n)
-            w_sp = np.where(pos, self._kp * (th_sp - self._theta) + w_ff, w_vel)
-            w_sp = np.clip(w_sp, -self._omega_max, self._omega_max)
-            e = w_sp - self._omega
-            tau_c = self._kv * e + self._integ + ff
-            tau = np.where(trq, self._sp, tau_c)
-            grow = ki_h * e
-            windup = ((tau_c >= self._limit) & (grow > 0)) | ((tau_c <= -self._limit) & (grow < 0))
-            self._integ = self._integ + np.where(cas & ~windup, grow, 0.0)
+            tau = _cascade_step(
+                (j + 1) / n, theta_prev, theta_sp, w_ff, w_vel, self._theta, self._omega, pos, trq,
+                self._kp, self._kv, ki_h, integ, ff, self._sp, self._limit, self._omega_max,
+            )  # fmt: skip
             self._tau = tau
-            plant.step(tau, duration=h)
+            plant.step_internal(tau)
             if j < n - 1:  # the last step's feedback is the sample read() takes
-                pm = plant.measure()
-                self._theta, self._omega = pm.motor_angle, pm.motor_velocity
+                self._theta, self._omega = plant.motor_feedback()
+        self._integ = integ
         self._theta_sp_prev = np.where(pos, theta_sp, self._theta_sp_prev)
+
+
+@numba.njit(cache=True)
+def _cascade_step(
+    frac: float, theta_prev: FloatArray, theta_sp: FloatArray, w_ff: FloatArray,
+    w_vel: FloatArray, theta: FloatArray, omega: FloatArray, pos: npt.NDArray[np.bool_],
+    trq: npt.NDArray[np.bool_], kp: FloatArray, kv: FloatArray, ki_h: FloatArray,
+    integ: FloatArray, ff: FloatArray, sp: FloatArray, limit: FloatArray, omega_max: FloatArray,
+) -> FloatArray:  # fmt: skip
+    """One internal step of the drives' cascade: the motor torques (N m), ``integ`` updated.
+
+    Position axes follow the set-point ramped linearly from ``theta_prev`` to
+    ``theta_sp`` (rad, ``frac`` of the way) with ``kp`` (1/s) and the velocity
+    feed-forward ``w_ff`` (rad/s); velocity axes take ``w_vel`` (rad/s); both are limited
+    to ``omega_max``.  The PI velocity loop (``kv`` N m s/rad, integral gain
+    ``ki_h = kv h / Ti`` per step) adds the feed-forward torque ``ff``; its integrator
+    stops growing while the torque is at ``limit`` (anti-windup).  Torque axes pass ``sp``.
+    """
+    m = theta.shape[0]
+    tau = np.empty(m)
+    for i in range(m):
+        th_sp = theta_prev[i] + (theta_sp[i] - theta_prev[i]) * frac
+        w_sp = kp[i] * (th_sp - theta[i]) + w_ff[i] if pos[i] else w_vel[i]
+        if w_sp > omega_max[i]:  # as np.clip: a NaN passes (and faults the plant step)
+            w_sp = omega_max[i]
+        elif w_sp < -omega_max[i]:
+            w_sp = -omega_max[i]
+        e = w_sp - omega[i]
+        tau_c = kv[i] * e + integ[i] + ff[i]
+        tau[i] = sp[i] if trq[i] else tau_c
+        grow = ki_h[i] * e
+        windup = (tau_c >= limit[i] and grow > 0.0) or (tau_c <= -limit[i] and grow < 0.0)
+        if not trq[i] and not windup:
+            integ[i] += grow
+    return tau

@@ -553,6 +553,32 @@ def test_encoder_noise_covariance_thesis_2_3_2(robot: RobotConfig) -> None:
         correlated_noise(rng, -cov)
 
 
+def test_motor_feedback_and_step_internal_are_measure_and_step_of_one_internal_step(
+    robot: RobotConfig,
+) -> None:
+    # every sensor noisy: the feedback draws what measure() draws, in the same order
+    eff = {"encoder": {"noise_std": 1e-4}, "force_sensor": {"noise_std": 0.5}, "imu": {"noise_std": 0.01}}
+    a, b = Plant(with_effects(robot, **eff), seed=4), Plant(with_effects(robot, **eff), seed=4)
+    for k in range(30):
+        tau = sine_torques(a, a.t, amp=0.05, freq=2.0)
+        tau[0] = 1e3  # saturated by both
+        a.step(tau, duration=a.dt)
+        b.step_internal(tau)
+        if k % 3 == 2:
+            pm = a.measure()
+            th, om = b.motor_feedback()
+            np.testing.assert_array_equal(th, pm.motor_angle)
+            np.testing.assert_array_equal(om, pm.motor_velocity)
+        else:
+            np.testing.assert_array_equal(a.measure().cable_force, b.measure().cable_force)
+    assert a.t == b.t and np.array_equal(a.state.pose, b.state.pose)
+    assert b.measure().motor_torque[0] == b.params.torque_limit[0]  # saturated
+    pose = b.state.pose
+    with pytest.raises(ValueError, match="finite"):
+        b.step_internal(np.full(robot.m, np.nan))
+    assert np.array_equal(b.state.pose, pose)
+
+
 def test_force_sensor_bias_and_noise(robot: RobotConfig) -> None:
     bias = np.linspace(-1.0, 1.0, robot.m)
     p = Plant(with_effects(robot, force_sensor={"bias": bias.tolist(), "noise_std": 0.5}))

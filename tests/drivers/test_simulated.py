@@ -124,7 +124,8 @@ def test_plant_error_gives_fault_state_not_exception(monkeypatch, how):
         def boom(*a, **k):
             raise FloatingPointError("diverged")
 
-        monkeypatch.setattr(plant, "step", boom)
+        for name in ("step", "step_internal"):  # the whole period, or the cascade's steps
+            monkeypatch.setattr(plant, name, boom)
     else:
         real = plant.measure
 
