@@ -492,6 +492,13 @@ class BusStatistics:
     tpdo_received : TPDO frames that arrived within their cycle
     lost_frames : ``tpdo_expected - tpdo_received``
     incomplete_cycles : cycles in which at least one expected TPDO was missing
+    late_frames : TPDO frames that came after their cycle had stopped waiting
+        (``response_timeout``), ``sync="cycle"`` only: before the next SYNC, or after it
+        as a second frame of the same object in that next cycle.  Lost for their cycle
+        all the same; lost frames that are not late were not sent.  A late frame that
+        comes after the next SYNC while that cycle's own frame is still on its way is
+        taken as that cycle's: its values are one cycle old.  Late frames say the
+        timeout is too short for the nodes (or the host stalled).
     round_trip_s : per complete cycle, SYNC transmission to the last TPDO, s (the last
         up to 20 000 cycles)
     """
@@ -501,6 +508,7 @@ class BusStatistics:
     tpdo_received: int
     incomplete_cycles: int
     round_trip_s: FloatArray = field(repr=False)
+    late_frames: int = 0
 
     @property
     def lost_frames(self) -> int:
@@ -629,6 +637,8 @@ class CANopenDrive(Drive):
         self._tpdo_expected = 0
         self._tpdo_received = 0
         self._incomplete = 0
+        self._late = 0
+        self._after_wait = False  # a cycle has stopped waiting; its next SYNC is not out yet
         self._rtt: deque[float] = deque(maxlen=_RTT_SAMPLES)
         self._last: Measurement | None = None
 
@@ -871,6 +881,7 @@ class CANopenDrive(Drive):
             tpdo_received=self._tpdo_received,
             incomplete_cycles=self._incomplete,
             round_trip_s=np.array(self._rtt),
+            late_frames=self._late,
         )
 
     def statusword(self, axis: int) -> int:
@@ -1003,6 +1014,8 @@ class CANopenDrive(Drive):
     # -- callbacks (network threads) ---------------------------------------------------------
     def _on_tpdo(self, axis: int, k: int, pdo_map: PdoMap) -> None:
         with self._cond:
+            if self._after_wait or (self._rx[axis, k] and not self._periodic):
+                self._late += 1  # after the wait, or a second frame in one cycle
             self._raw[axis][k] = bytes(pdo_map.data)
             self._gen[axis, k] += 1
             if not self._rx[axis, k]:
@@ -1033,12 +1046,14 @@ class CANopenDrive(Drive):
             if cfg.sync == "cycle":
                 self._rx[:] = False
                 self._rx_count = 0
+                self._after_wait = False
         t_sync = time.perf_counter()
         if cfg.sync == "cycle":
             for net in self._networks:
                 net.sync.transmit()
             with self._cond:
                 self._cond.wait_for(lambda: self._rx_count >= self._rx_need, timeout=self.response_timeout)
+                self._after_wait = True
                 got = self._rx.copy()
                 raw = [list(r) for r in self._raw]
                 t_last = self._rx_last

@@ -415,7 +415,9 @@ def test_one_percent_frame_loss_keeps_the_loop_running_and_counts_the_losses():
         assert drive.state is Lifecycle.ACTIVE
         assert c.tpdo_dropped > 0 and c.sync_dropped > 0 and c.rpdo_dropped > 0
         expected = c.tpdo_dropped + 2 * c.sync_dropped  # a node that missed the SYNC sends no TPDO
-        assert expected <= stats.lost_frames <= expected + 5
+        # a cycle whose frames came after the 10 ms (a stall of this machine, a garbage
+        # collection in a long test run) lost them too: counted, and said late
+        assert expected <= stats.lost_frames - stats.late_frames <= expected + 5
         assert stats.incomplete_cycles > 0 and stale >= stats.incomplete_cycles
         assert 0.004 < stats.lost_frames / stats.tpdo_expected < 0.04  # ~1 % TPDO + 2 x 1 % SYNC
         assert np.abs(vr.plant.state.pose - vr.plant.pose0).max() < 1e-3  # still holding
@@ -492,6 +494,10 @@ def test_stop_quick_stops_every_axis_then_disables_power():
             assert State.QUICK_STOP_ACTIVE in sws and sws[-1] is State.SWITCH_ON_DISABLED
             assert sws.index(State.QUICK_STOP_ACTIVE) < sws.index(State.SWITCH_ON_DISABLED)
         assert [bytes(m.data) for m in f if m.arbitration_id == 0][-8:] == [bytes([0x80, n]) for n in IDS]
+        # NMT commands are unconfirmed: the nodes act on them on their bus thread, after stop()
+        deadline = time.monotonic() + 2.0
+        while not all(n.nmt_state == "PRE-OPERATIONAL" for n in vr.nodes) and time.monotonic() < deadline:
+            time.sleep(0.005)
         assert all(n.state is State.SWITCH_ON_DISABLED and n.nmt_state == "PRE-OPERATIONAL" for n in vr.nodes)
         assert drive.state is Lifecycle.STOPPED
         with pytest.raises(RuntimeError, match="not measuring"):
@@ -522,11 +528,16 @@ def test_latency_shows_in_the_round_trip_and_beyond_the_timeout_as_lost_frames()
             drain(sniffer)
         rtt = drive.statistics().round_trip_s
         assert rtt.size == 20 and rtt.min() >= 0.004
+        assert drive.statistics().late_frames == 0
         vr.latency = 0.05
         drive.response_timeout = 0.01
         meas = drive.read()
         assert not meas.fresh.any() and drive.statistics().lost_frames == 16
+        time.sleep(0.2)  # the frames come 50 ms after the SYNC, well before the next one
+        assert drive.statistics().late_frames == 16  # lost for their cycle, and said late
         vr.latency = 0.0
+        drive.response_timeout = 2.0
+        assert drive.read().fresh.all() and drive.statistics().late_frames == 16
 
 
 @pytest.mark.parametrize("suffix", ["eds", "dcf"])
