@@ -10,9 +10,11 @@ axis, :data:`drivers.cia402.CLASSIC_LAYOUT`):
    highest budget rate and once on the 8 buses the budget plans at 1 kHz: achieved
    cycles per second, the time of ``read`` and ``write``, and the round trip from the
    SYNC to the last TPDO (median, p99, max); the plant's own share of a cycle beside;
-3. a periodic SYNC producer (``canopen``'s ``SyncProducer.start``) at the highest budget
-   rate on one bus for a few seconds: SYNCs sent per second and the reads that got
-   every axis's TPDOs.
+3. a periodic SYNC producer (``canopen``'s ``SyncProducer.start``) on one bus for a few
+   seconds, at the highest budget rate, or at 80 % of the rate the one-bus lockstep run
+   achieved when that is lower (a producer faster than the simulated nodes can answer
+   piles SYNCs up in their queue until even SDO answers time out): SYNCs sent per
+   second and the reads that got every axis's TPDOs.
 
 Everything runs in one Python process: master, nodes and plant share one interpreter
 lock, so the figures are the cost of Python per frame, not of the bus (a real 1 Mbit/s
@@ -97,7 +99,10 @@ def lockstep(robot: RobotConfig, cycles: int, label: str) -> float:
           f"read {1e3 * t_read / cycles:.2f} ms, write {1e3 * t_write / cycles:.2f} ms)")  # fmt: skip
     print(f"    round trip SYNC -> last TPDO: median {p50:.2f} ms, p99 {p99:.2f} ms, max {pmax:.2f} ms")
     real = "yes" if cycles / wall >= rate else "no"
-    print(f"    lost frames {st.lost_frames} of {st.tpdo_expected}; keeps up with {rate:g} Hz: {real}")
+    print(
+        f"    lost frames {st.lost_frames} of {st.tpdo_expected} ({st.late_frames} of them late);"
+        f" keeps up with {rate:g} Hz: {real}"
+    )
     return wall / cycles
 
 
@@ -145,7 +150,10 @@ def main() -> None:
         one_bus, args.cycles, f"one bus at the budget's highest rate ({math.floor(fmax)} Hz)"
     )
     lockstep(robot, args.cycles, "the budget's plan at 1 kHz")
-    periodic(one_bus, args.seconds)
+    f_periodic = min(math.floor(fmax), math.floor(0.8 / per_cycle))
+    if f_periodic < math.floor(fmax):
+        print(f"  (the nodes answered {1 / per_cycle:.0f} cycles/s: the periodic run uses 80 % of that)")
+    periodic(robot.replace(sample_times={"control": 1.0 / f_periodic}), args.seconds)
     frames = bus_load(robot.m, 1.0).frames_per_cycle
     print(
         f"limit: Python's cost per frame in one process, {1e6 * (per_cycle - step) / frames:.0f} us "
