@@ -63,6 +63,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from dataclasses import replace as _replace
 from multiprocessing.connection import Connection
@@ -817,11 +818,24 @@ class LoopProcess:
             daemon=True,
         )
 
-    def start(self, timeout: float = 60.0) -> None:
-        """Start the process and wait until it publishes its first cycle."""
+    def start(
+        self, timeout: float = 600.0, progress: Callable[[float], None] | None = None, every: float = 15.0
+    ) -> None:
+        """Start the process and wait until it publishes its first cycle.
+
+        The first start on a machine compiles the numba kernels (cached afterwards): about
+        a minute on two cores, several on a slow machine, so the wait is long and
+        ``progress(elapsed_s)`` is called every ``every`` s of it.  ``RuntimeError`` when
+        the process ends or reports an error first, or after ``timeout`` s.
+        """
         self.process.start()
-        t_end = time.monotonic() + timeout
+        t0 = time.monotonic()
+        t_end = t0 + timeout
+        t_next = t0 + every
         while time.monotonic() < t_end:
+            if progress is not None and time.monotonic() >= t_next:
+                progress(time.monotonic() - t0)
+                t_next += every
             s = self.block.snapshot()
             if s is not None and math.isfinite(s["cycles"]) and s["cycles"] >= 1:
                 return
@@ -832,9 +846,11 @@ class LoopProcess:
                 self._pending_events.append(ev)
                 if ev.get("kind") == "error":
                     raise RuntimeError(f"the loop could not start: {ev.get('reason')}")
-        raise RuntimeError(
-            f"the loop process did not start within {timeout} s (exit code {self.process.exitcode})"
-        )
+        code = self.process.exitcode
+        if code is None:  # still starting: ended here, not left behind
+            self.process.kill()
+            self.process.join(5.0)
+        raise RuntimeError(f"the loop process did not start within {timeout} s (exit code {code})")
 
     def send(self, *msg: Any) -> None:
         """Queue a command for the next cycle boundary."""

@@ -162,7 +162,13 @@ def run_service(args: argparse.Namespace, out: Any = None) -> int:
     host, port = sock.getsockname()[:2]
     console: subprocess.Popen[str] | None = None
     try:
-        svc.start()
+        print(f"starting the control loop ({args.drive} drive, {args.rate:g} Hz) ...", file=out, flush=True)
+        svc.start(
+            progress=lambda s: print(
+                f"  still starting ({s:.0f} s): the first run on a machine compiles the numba kernels",
+                file=out, flush=True,
+            )
+        )  # fmt: skip
         app = create_app(svc, token)
         config = uvicorn.Config(app, log_level="warning", lifespan="off")
         server = uvicorn.Server(config)

@@ -21,6 +21,7 @@ import secrets
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -142,9 +143,13 @@ class Service:
         self.latest: StateMessage | None = None
 
     # -- life -----------------------------------------------------------------------------
-    def start(self) -> None:
-        """Start the loop process, the zenoh bus and the two pump threads."""
-        self.loop.start()
+    def start(self, progress: Callable[[float], None] | None = None) -> None:
+        """Start the loop process, the zenoh bus and the two pump threads.
+
+        ``progress(elapsed_s)`` is called every 15 s while the loop process starts (its
+        first start on a machine compiles the numba kernels), see :meth:`server.loop.LoopProcess.start`.
+        """
+        self.loop.start(progress=progress)
         if self.config.bus is not None:
             self.bus = Bus(
                 self.robot.name, self.config.bus,

@@ -401,7 +401,6 @@ def test_estop_over_zenoh_reaches_the_loop(fresh: Running) -> None:
     assert any(e["kind"] == "fault" and e.get("check") == "estop" for e in evs)
 
 
-
 def _set_with_a_signal_at_every_line(flag: Any) -> bool:
     """Call ``flag.set()`` as a SIGTERM handler would, with a second "signal" (a nested
     ``flag.set()``) arriving at every line of the first; ``True`` if it returned (in 2 s)."""
@@ -464,5 +463,22 @@ def test_a_storm_of_sigterms_stops_the_loop_process_cleanly(tmp_path: Path) -> N
             time.sleep(0.05)
         stopped = [e for e in list(svc.events) if e.get("kind") == "lifecycle" and e["state"] == "stopped"]
         assert stopped and stopped[-1]["reason"] == "loop ended", list(svc.events)
+    finally:
+        svc.close()
+
+
+def test_the_loop_start_reports_progress_and_a_wait_too_short_ends_the_process() -> None:
+    svc = Service(ROBOT, ServiceConfig(rate_hz=RATE, bus=None))
+    seen: list[float] = []
+    # spawning, importing and warming up take seconds even with the kernels cached
+    with pytest.raises(RuntimeError, match=r"did not start within 0.5 s \(exit code None\)"):
+        svc.loop.start(timeout=0.5, progress=seen.append, every=0.1)
+    assert len(seen) >= 3 and seen == sorted(seen) and seen[-1] < 0.5
+    assert not svc.loop.process.is_alive()
+    svc = Service(ROBOT, ServiceConfig(rate_hz=RATE, bus=None))
+    seen = []
+    svc.start(progress=seen.append)  # every 15 s: a start with cached kernels calls it rarely
+    try:
+        assert svc.loop.process.is_alive() and all(s >= 15.0 for s in seen)
     finally:
         svc.close()
