@@ -213,9 +213,8 @@ class NumpyCascadeDrive(SimulatedDrive):
         if self._passthrough:
             self._sp, self._ff = self._cmd_sp.copy(), self._cmd_ff.copy()
         else:
-            for i in range(self.m):
-                out = self._chan[i]([self._cmd_sp[i], self._cmd_ff[i]])
-                self._sp[i], self._ff[i] = out[0], out[1]
+            out = self._chan(np.column_stack([self._cmd_sp, self._cmd_ff]))
+            self._sp[:], self._ff[:] = out[:, 0], out[:, 1]
         pos = self._modes == int(AxisMode.POSITION)
         trq = self._modes == int(AxisMode.TORQUE)
         theta_sp = np.where(pos, (self._home - self._sp) / self._rho, 0.0)

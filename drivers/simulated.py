@@ -38,10 +38,10 @@ This stands in for the holding brakes of the real motors (the plant has no brake
 model): nothing falls, the platform stays where it is.
 
 **Actuation** (effect ``actuation: {dead_time, lag, torque_dead_time, torque_lag}``,
-thesis (4.31)).  The set-points
-and feed-forward torques pass through a :class:`cdpr.plant.CommandChannel` per axis
-(dead time and first-order lag, stepped at ``T_c``), so a command reaches the cascade
-delayed and lagged.  The channel advances once per control period with the latest
+thesis (4.31)).  The set-points and feed-forward torques pass through a command
+channel per axis (a row of a :class:`cdpr.plant.CommandChannelBank`: dead time and
+first-order lag, stepped at ``T_c``), so a command reaches the cascade delayed and
+lagged.  The channel advances once per control period with the latest
 accepted command (the cyclic process data: equivalent to "at each write" when the loop
 writes once per cycle, and still right when it skips or repeats a write).  The
 identified dead time (4.31) includes the one control period between a write and the
@@ -102,7 +102,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cdpr.config import RobotConfig
-from cdpr.plant import CommandChannel, Plant, PlantMeasurement, PlantParams
+from cdpr.plant import CommandChannelBank, Plant, PlantMeasurement, PlantParams
 from cdpr.types import FloatArray
 from drivers.base import AxisMode, Command, Drive, Health, Lifecycle, Measurement, WriteStatus
 
@@ -400,7 +400,10 @@ class SimulatedDrive(Drive):
         self._sp = np.zeros(m)  # channel output: set-points acting now
         self._ff = np.zeros(m)
         self._theta_sp_prev = np.zeros(m)  # position set-point at the end of the last period, rad
-        self._chan: list[CommandChannel] = []
+        # the axes' command channels (set-point, feed-forward), one row per axis
+        capacity = max(int(round(d / self._Tc)) for d in (self._chan_dead, self._chan_dead_trq))
+        self._chan = CommandChannelBank(m, 2, self._Tc, capacity)
+        self._chan_in = np.zeros((m, 2))
         self._hold_here()
 
     # -- lifecycle ------------------------------------------------------------------------
@@ -698,10 +701,12 @@ class SimulatedDrive(Drive):
         self._state = Lifecycle.FAULT
         self._event(f"drive fault: {reason}")
 
-    def _new_channel(self, sp: float, ff: float, mode: int) -> CommandChannel:
+    def _reset_channel(self, i: int, sp: float, ff: float, mode: int) -> None:
+        """Axis ``i``'s command channel restarts at ``(sp, ff)`` with ``mode``'s parameters."""
         if mode == int(AxisMode.TORQUE):
-            return CommandChannel(2, self._Tc, self._chan_dead_trq, self._lag_trq, initial=[sp, ff])
-        return CommandChannel(2, self._Tc, self._chan_dead, self._lag, initial=[sp, ff])
+            self._chan.reset(i, self._chan_dead_trq, self._lag_trq, [sp, ff])
+        else:
+            self._chan.reset(i, self._chan_dead, self._lag, [sp, ff])
 
     def _hold_here(self) -> None:
         """Every axis holds its present length (position mode) with the hold torques."""
@@ -717,7 +722,8 @@ class SimulatedDrive(Drive):
         self._sp, self._ff = lengths.copy(), ff.copy()
         self._theta_sp_prev = theta
         pos = int(AxisMode.POSITION)
-        self._chan = [self._new_channel(float(lengths[i]), float(ff[i]), pos) for i in range(m)]
+        for i in range(m):
+            self._reset_channel(i, float(lengths[i]), float(ff[i]), pos)
 
     def _switch_mode(self, i: int, mode: int, ff_new: float) -> None:
         """Axis ``i`` changes mode now; its channel restarts from the present state."""
@@ -738,7 +744,7 @@ class SimulatedDrive(Drive):
             ff0 = float(self._ff[i])
         self._modes[i] = mode
         self._sp[i], self._ff[i] = sp0, ff0
-        self._chan[i] = self._new_channel(sp0, ff0, mode)
+        self._reset_channel(i, sp0, ff0, mode)
 
     def _advance(self) -> None:
         """One control period: the channel, then the cascade at every internal step."""
@@ -746,26 +752,27 @@ class SimulatedDrive(Drive):
         if self._passthrough:  # no actuation effect: pass through
             self._sp, self._ff = self._cmd_sp.copy(), self._cmd_ff.copy()
         else:
-            for i in range(m):
-                out = self._chan[i]([self._cmd_sp[i], self._cmd_ff[i]])
-                self._sp[i], self._ff[i] = out[0], out[1]
+            u = self._chan_in
+            u[:, 0], u[:, 1] = self._cmd_sp, self._cmd_ff
+            out = self._chan(u)
+            self._sp[:], self._ff[:] = out[:, 0], out[:, 1]
         modes = self._modes
-        pos = modes == int(AxisMode.POSITION)
         trq = modes == int(AxisMode.TORQUE)
+        plant = self.plant
+        if trq.all():
+            # no cascade to run: the plant integrates the whole period in one call
+            self._tau = self._sp.copy()
+            plant.step(self._tau, duration=self._Tc, internal_step=self._natural_dt)
+            return
+        pos = modes == int(AxisMode.POSITION)
         cas = ~trq
         theta_sp = np.where(pos, (self._home - self._sp) / self._rho, 0.0)
         theta_prev = np.where(pos, self._theta_sp_prev, 0.0)
         w_ff = (theta_sp - theta_prev) / self._Tc if self.gains.velocity_feedforward else np.zeros(m)
         w_vel = -self._sp / self._rho
         ff = np.where(cas, self._ff, 0.0)
-        plant = self.plant
         n = self._n_sub
         h = plant.dt
-        if trq.all():
-            # no cascade to run: the plant integrates the whole period in one call
-            self._tau = self._sp.copy()
-            plant.step(self._tau, duration=self._Tc, internal_step=self._natural_dt)
-            return
         ki_h = self._kv / self._ti * h
         integ = self._integ.copy()  # updated in place by the kernel
         for j in range(n):

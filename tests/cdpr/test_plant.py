@@ -16,7 +16,7 @@ from cdpr import dynamics as dyn
 from cdpr.config import PlatformConfig, RobotConfig, load_robot
 from cdpr.drivetrain import sliding_friction
 from cdpr.kinematics import cable_lengths, jacobian, structure_matrix
-from cdpr.plant import CommandChannel, Plant, PlantParams, correlated_noise
+from cdpr.plant import CommandChannel, CommandChannelBank, Plant, PlantParams, correlated_noise
 from cdpr.rotations import rpy_to_matrix
 
 FRICTION = {"viscous": 1e-4, "coulomb": 0.02, "static": 0.03, "stribeck_velocity": 0.5}
@@ -680,6 +680,33 @@ def test_command_channel_lag_step_response() -> None:
         CommandChannel(1, 0.0)
     with pytest.raises(ValueError, match="dead_time and lag"):
         CommandChannel(1, dt, lag=-1.0)
+
+
+def test_command_channel_bank_rows_are_command_channels_to_the_bit() -> None:
+    """Each row of the bank behaves as its own CommandChannel, also when a row restarts
+    with other parameters in the middle of a run (an axis changing mode)."""
+    dt, m = 1e-3, 4
+    params = [(0.0, 0.0), (0.003, 0.0), (0.0, 0.0006), (0.005, 0.002)]
+    bank = CommandChannelBank(m, 2, dt, capacity=5)
+    chans = []
+    for i, (d, lag) in enumerate(params):
+        bank.reset(i, d, lag, [float(i), -float(i)])
+        chans.append(CommandChannel(2, dt, dead_time=d, lag=lag, initial=[float(i), -float(i)]))
+    rng = np.random.default_rng(3)
+    for k in range(300):
+        if k == 120:  # row 1 restarts with the longest dead time, row 3 with none
+            bank.reset(1, 0.005, 0.0006, [9.0, 8.0])
+            chans[1] = CommandChannel(2, dt, dead_time=0.005, lag=0.0006, initial=[9.0, 8.0])
+            bank.reset(3, 0.0, 0.0, [1.0, 1.0])
+            chans[3] = CommandChannel(2, dt, initial=[1.0, 1.0])
+        u = rng.normal(size=(m, 2))
+        out = bank(u)
+        expected = np.array([c(u[i]) for i, c in enumerate(chans)])
+        np.testing.assert_array_equal(out, expected)
+    with pytest.raises(ValueError, match="capacity of 5"):
+        bank.reset(0, 0.006, 0.0, [0.0, 0.0])
+    with pytest.raises(ValueError, match="dead_time and lag"):
+        bank.reset(0, 0.001, math.nan, [0.0, 0.0])
 
 
 # ======================================================================================

@@ -157,6 +157,29 @@ def test_matrix_to_rpy_at_exact_gimbal_lock(sign: float) -> None:
         assert _wrap(back[2] - expected) == pytest.approx(0.0, abs=1e-12)
 
 
+def test_matrix_to_rpy_of_one_matrix_equals_the_array_path_to_the_bit() -> None:
+    """One (3, 3) matrix takes a scalar fast path; it must give the stack's values exactly,
+    at gimbal lock (exact and within 1e-12 of it) and with NaN entries too."""
+    rng = np.random.default_rng(7)
+    nus = rng.uniform(-PI, PI, (3000, 3))
+    nus[:, 1] /= 2.0
+    nus[::5, 1] = PI / 2
+    nus[1::5, 1] = -PI / 2
+    nus[2::5, 1] = PI / 2 - 1e-13
+    nus[3::50] *= 1e-9
+    R = rpy_to_matrix(nus)
+    R[4::100, 1, 0] = np.nan
+    R[::300, 2, 1:] = 0.0  # hypot exactly zero: the lock branch
+    batch = matrix_to_rpy(R)
+    one = np.array([matrix_to_rpy(np.ascontiguousarray(Ri)) for Ri in R])
+    np.testing.assert_array_equal(one, batch)
+    assert np.isnan(one[4::100, 2]).all() and np.isfinite(one[::5, 1]).all()
+    assert (one[::300, 0] == 0.0).all()
+    # a transposed (non-contiguous) view and a nested list agree as well
+    np.testing.assert_array_equal(matrix_to_rpy(R[7].T.T), batch[7])
+    np.testing.assert_array_equal(matrix_to_rpy(R[7].tolist()), batch[7])
+
+
 # --- skew ----------------------------------------------------------------------------------
 @SETTINGS
 @given(vectors, vectors)
