@@ -85,6 +85,7 @@ from typing import Any
 import numpy as np
 
 from cdpr.config import RobotConfig
+from cdpr.types import FloatArray
 from controllers.smc import ASTSMCGains
 from controllers.stack import Stack, StackGains, TrajectoryPoint
 from drivers.factory import DriveSpec, make_drive, simulated_plant
@@ -135,12 +136,22 @@ def gains(dt: float) -> StackGains:
 
 
 def circle(t: float) -> TrajectoryPoint:
-    """Thesis (4.33) with its first two derivatives."""
-    a = OMEGA * t - np.pi / 2
-    pose = np.array([0.15 + 0.15 * np.cos(a), -0.145 + 0.15 + 0.15 * np.sin(a), 0.85, 0, 0, 0])
-    vel = np.array([-0.15 * OMEGA * np.sin(a), 0.15 * OMEGA * np.cos(a), 0, 0, 0, 0])
-    acc = np.array([-0.15 * OMEGA**2 * np.cos(a), -0.15 * OMEGA**2 * np.sin(a), 0, 0, 0, 0])
+    """Thesis (4.33) with its first two derivatives (scalar ``math``: a third of numpy's
+    time on one instant, the same values)."""
+    a = OMEGA * t - math.pi / 2
+    c, s = math.cos(a), math.sin(a)
+    pose = np.array([0.15 + 0.15 * c, -0.145 + 0.15 + 0.15 * s, 0.85, 0, 0, 0])
+    vel = np.array([-0.15 * OMEGA * s, 0.15 * OMEGA * c, 0, 0, 0, 0])
+    acc = np.array([-0.15 * OMEGA**2 * c, -0.15 * OMEGA**2 * s, 0, 0, 0, 0])
     return TrajectoryPoint(pose, vel, acc)
+
+
+def circle_poses(t: FloatArray) -> FloatArray:
+    """The poses (N, 6) of :func:`circle` at the times ``t`` (N,) s, vectorised."""
+    a = OMEGA * t - np.pi / 2
+    out = np.zeros((t.shape[0], 6))
+    out[:, 0], out[:, 1], out[:, 2] = 0.15 + 0.15 * np.cos(a), -0.145 + 0.15 + 0.15 * np.sin(a), 0.85
+    return out
 
 
 def _peak(a: np.ndarray) -> float:
@@ -252,7 +263,7 @@ def _run(
         fmin[:n_run],
         fmax[:n_run],
     )
-    ref = np.array([circle(t + dt).pose for t in T])  # the pose after each cycle's command
+    ref = circle_poses(T + dt)  # the pose after each cycle's command
     pos_err = np.linalg.norm(true_pose[:, :3] - ref[:, :3], axis=1)
     rot_err = _angle_deg(true_pose[:, 3:])
     rot_err_fk = _angle_deg(fk_pose[:, 3:])
