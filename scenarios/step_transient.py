@@ -41,7 +41,7 @@ enough: the optimum of a single LP on pulse responses at the start predicts 0.00
 and gives 0.22 deg on the plant (measured), because the drums swing far and the
 open-loop plant is unstable.
 
-**Findings** (``cdpr scenario run micarosi_step_transient --json``, 66 s): known 2 ms
+**Findings** (``cdpr scenario run micarosi_step_transient --json``, 66 to 119 s): known 2 ms
 late, the push is held to 0.0037 deg and the payload to 0.0048 deg over the 62 ms after
 the step (1.2 and 1.3 deg with the torques held), tensions inside 5--150 N: the robot's
 mechanics allow the criterion.  Replayed open loop with the stiction on, the same
@@ -53,12 +53,23 @@ not do.  Planned on the plant with stiction directly, the same method reaches 0.
 trust radius and how fast the radius shrinks (measured, 10 to 30 programmes): a local
 method on a non-smooth plant.
 
+**Why 2 ms.**  The step reaches the drums through the cables at once: with the torques
+held, the push has moved the drums by up to 2, 27 and 117 encoder counts (of 2^20 per
+turn) 1, 2 and 3 ms after its onset, against the same robot without it: four drums at
+1 ms, all eight from 2 ms (the payload: 1, 8 and 34 counts, all eight from 3 ms; full
+friction, :func:`encoder_signal`).  So the encoders show the step in the first sample
+after its onset, and the second resolves it to half a count in 27 (push) or 8
+(payload): ``known_after`` = 2 ms is what an encoder-fed detector can know, not an
+idealisation of it.
+
 Metrics per wrench (``push``: the -100 N along x of 122 s, ``payload``: the -50 N of
 55 s): ``<name>_orient_deg`` (the peak rotation over the window with the torques found,
 viscous friction), ``<name>_held_orient_deg`` (the same window with the torques held),
 ``<name>_orient_with_stiction_deg`` (the torques found, replayed with the full friction),
 ``<name>_min_tension_N`` / ``<name>_max_tension_N`` (with the torques found),
-``<name>_max_torque_step_Nm``.  ``passed``: both peaks within 0.01 deg with the
+``<name>_max_torque_step_Nm``, ``<name>_encoder_counts_{1,2,3}ms`` (:func:`encoder_signal`
+with the full friction: how many encoder counts the step has moved the drums by, 1, 2
+and 3 ms after its onset, against the same robot without it).  ``passed``: both peaks within 0.01 deg with the
 tensions inside the limits.
 """
 
@@ -155,7 +166,8 @@ def _advance(
         if snapshots is not None and k >= snap_from:
             snapshots[k] = copy.deepcopy(drive)
         drive.read()
-        R[k - k0], f[k - k0] = rpy_to_matrix(plant.state.pose[3:]), plant.state.tension
+        s = plant.state
+        R[k - k0], f[k - k0] = rpy_to_matrix(s.pose[3:]), s.tension
         drive.write(Command.uniform(AxisMode.TORQUE, torque(k)))
     return R, f
 
@@ -167,6 +179,15 @@ def _rotation(R: FloatArray, R_calm: FloatArray) -> tuple[FloatArray, FloatArray
     vec = np.array([unskew(0.5 * (d - d.T)) for d in D])
     ang = np.degrees(np.arccos(np.clip((np.trace(D, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)))
     return vec, ang
+
+
+def _holding(robot: RobotConfig) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The start pose of the circle (6,), the stack's tensions (m,) N that hold it and the
+    motor torques (m,) N m that give them."""
+    pose = circle(0.0).pose
+    holding = Stack(controller_robot(robot), gains(robot.sample_times.control))
+    tensions = holding.hold_tensions(pose)
+    return pose, tensions, holding.rho * tensions
 
 
 class _Problem:
@@ -188,10 +209,7 @@ class _Problem:
             if not (math.isfinite(n) and n >= -1e-9 and abs(n - round(n)) < 1e-6):
                 raise ValueError(f"{name}: a multiple of the control period {dt} s and >= 0, got {val}")
         delay = known_after / dt
-        pose = circle(0.0).pose
-        holding = Stack(controller_robot(robot), gains(dt))
-        tensions = holding.hold_tensions(pose)
-        self.tau0 = holding.rho * tensions
+        pose, tensions, self.tau0 = _holding(robot)
         self.m = robot.m
         self.k_step = int(round(start / dt))  # the sample at the onset (the step acts after it)
         self.first = self.k_step + int(round(delay))
@@ -263,6 +281,40 @@ def held_rotation(
     p = _Problem(robot, wrench, 0.0, dt, window, start, seed, friction)  # 1 + window / dt samples
     _, ang, _ = p.trial(None)
     return ang
+
+
+def encoder_signal(
+    robot: RobotConfig, wrench: list[float], window: float, start: float = 0.2, seed: int = 0,
+    friction: dict[str, float] | None = None,
+) -> FloatArray:  # fmt: skip
+    """What the motor encoders show of a step: per sample from its onset at ``start`` s to
+    ``window`` s after it, the largest difference (in encoder counts) between the readings
+    of the robot under the step of ``wrench`` (6,) N, N m and those of the same robot
+    without it, the motor torques held at the holding torques in both (the plant and the
+    arguments of :func:`held_rotation`).  The first sample with a difference is the
+    earliest any encoder-fed detector can know of the step; the first entry (the onset's
+    sample) is always 0.  In rad when the robot's encoders are not quantised."""
+    dt = robot.sample_times.control
+    if not (math.isfinite(window) and window >= dt):
+        raise ValueError(f"window: must be at least one control period ({dt} s), got {window}")
+    pose, tensions, tau0 = _holding(robot)
+    fr = dict(SCENARIO_FRICTION if friction is None else friction)
+    pushed = _drive(robot, list(wrench), start, pose, tensions, seed, fr)
+    calm = _drive(robot, [0.0] * 6, start, pose, tensions, seed, fr)
+    counts_per_rev = simulated_plant(pushed).params.sensors.counts_per_rev
+    count = 2.0 * math.pi / counts_per_rev if counts_per_rev > 0 else 1.0  # rad per count
+    whole = counts_per_rev > 0  # quantised readings differ by whole counts
+    k_step, n = int(round(start / dt)), int(round(window / dt))
+    hold = Command.uniform(AxisMode.TORQUE, tau0)
+    out = np.empty(n + 1)
+    for k in range(k_step + n + 1):
+        a, b = pushed.read(), calm.read()
+        if k >= k_step:
+            c = float(np.abs(a.motor_angles - b.motor_angles).max()) / count
+            out[k - k_step] = round(c) if whole else c
+        pushed.write(hold)
+        calm.write(hold)
+    return out
 
 
 def step_transient(
@@ -393,6 +445,7 @@ def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioR
     on the plant with :data:`PLANNING_FRICTION`, and replay each plan with the full
     friction (one more evaluation, no iteration); see the module docstring."""
     metrics: dict[str, float] = {"known_after_s": KNOWN_AFTER_S}
+    dt = robot.sample_times.control
     results: dict[str, StepTransient] = {}
     replays: dict[str, FloatArray] = {}
     for name, wrench in STEPS.items():
@@ -406,6 +459,9 @@ def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioR
         metrics[f"{name}_min_tension_N"] = r.min_tension_N
         metrics[f"{name}_max_tension_N"] = r.max_tension_N
         metrics[f"{name}_max_torque_step_Nm"] = float(np.abs(r.torques - r.hold_torques).max())
+        seen = encoder_signal(robot, wrench, 0.003, seed=seed)  # the scenario's full friction
+        for ms in (1, 2, 3):
+            metrics[f"{name}_encoder_counts_{ms}ms"] = float(seen[int(round(ms * 1e-3 / dt))])
     f_lo, f_hi = robot.tension.min - 1e-6, robot.tension.max + 1e-6
     passed = all(
         r.orient_deg <= 0.01 and r.min_tension_N >= f_lo and r.max_tension_N <= f_hi for r in results.values()
