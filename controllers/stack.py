@@ -108,6 +108,20 @@ class StackGains:
         with the raw commanded tensions the correction closes a fast positive loop (more
         pull, more stretch, a pose further away) and the stack diverged (measured).
     stretch_filter : time constant of that low-pass, s.
+    stretch_feedforward : take the lag out of that filter along a trajectory: the
+        correction uses the tensions of this cycle's feed-forward wrench (3.35) (the
+        nominal model at the reference acceleration, less a known external wrench),
+        distributed like the command, plus the low-passed rest of the commanded tensions
+        (the feedback part, where the fast loop is).  A first-order low-pass lags a
+        tension that changes at ``f_dot`` by ``T f_dot``: on the MiCaRoSi circle (4.33)
+        up to 1.7 N with ``T`` = 0.1 s, whose stretch the forward kinematics reads as
+        0.009 deg of yaw (measured against the true tensions).  With it the rotation
+        away from events falls from 0.0123 to 0.0076 deg (``micarosi_disturbance``,
+        160 s).  Filtering the whole tension with a ramp-following (second-order, type 2)
+        filter instead diverged at 20 and 30 ms and held 0.0065 deg at 50 ms (49 s
+        without events, measured): too close to the fast loop.  When the feed-forward
+        tensions leave the limits, or the controller gives no feed-forward, the cycle
+        falls back to the plain low-pass.
     friction_feedforward : torque mode: add the drivetrains' friction at the reference
         speed, ``tau += -(f_v w + tau_f(w) tanh(w / omega_w))`` per drum, ``w = l_dot /
         rho`` (``l_dot = J v_ref`` the cable speed the reference asks for, positive paying
@@ -155,6 +169,7 @@ class StackGains:
     drum_inertia: bool = False
     stretch_compensation: bool = False
     stretch_filter: float = 0.1
+    stretch_feedforward: bool = False
     friction_feedforward: bool = False
     friction_width: float = 0.03
     friction: FrictionCompensationGains | None = None
@@ -322,6 +337,7 @@ class Stack:
         self.td = RealTimeDistributor(self.robot.tension.min, self.robot.tension.max, g.tension_reference)
         self._last_f: FloatArray | None = None
         self._f_lp = self.home_tensions.copy()
+        self._f_fb = np.zeros(self.robot.m)  # low-passed feedback part of the tensions, N
         self._started = False
         self.fc = self._friction(g.friction)
 
@@ -482,14 +498,17 @@ class Stack:
             e[3:] = (e[3:] + math.pi) % (2 * math.pi) - math.pi
             out = self.ctrl.update_errors(xbar, e, reference.velocity - z2, reference.acceleration, self.dt)
             wrench, sigma, lam1, acc = out.wrench, out.sigma, out.lambda1, out.acceleration
+            w_ff: FloatArray | None = out.feedforward
         else:
             o = self._external.update(
                 xbar, reference.pose, reference.velocity, reference.acceleration, self.dt
             )
             wrench, sigma, lam1 = o.wrench, getattr(o, "s", np.full(6, math.nan)), np.full(6, math.nan)
             acc = np.asarray(getattr(o, "acceleration", reference.acceleration), dtype=float)
+            w_ff = getattr(o, "feedforward", None)
         if external_wrench is not None:
-            wrench = wrench - check_vector("external_wrench", external_wrench, 6)
+            external_wrench = check_vector("external_wrench", external_wrench, 6)
+            wrench = wrench - external_wrench
         _, J = self.kin.lengths_jacobian(pose)
         f, ok = self.td(-J.T, wrench)
         if not ok:
@@ -499,7 +518,19 @@ class Stack:
             )
         self._last_f = f
         if g.stretch_compensation:
-            self._f_lp += (self.dt / (g.stretch_filter + self.dt)) * (f - self._f_lp)
+            alpha = self.dt / (g.stretch_filter + self.dt)
+            f_ff = None
+            if g.stretch_feedforward and w_ff is not None:
+                if external_wrench is not None:
+                    w_ff = w_ff - external_wrench
+                f_ff, ok_ff = self.td(-J.T, w_ff)
+                if not ok_ff:
+                    f_ff = None
+            if f_ff is None:
+                self._f_lp += alpha * (f - self._f_lp)
+            else:  # lag-free along the trajectory: only the feedback part is low-passed
+                self._f_fb += alpha * ((f - f_ff) - self._f_fb)
+                self._f_lp = f_ff + self._f_fb
         tau = self.rho * f
         c = g.axial_damping
         if c > 0.0:

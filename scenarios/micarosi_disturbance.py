@@ -23,7 +23,8 @@ form) with five additions the elastic, torque-driven robot needs, each a
 :class:`~controllers.stack.StackGains` / :class:`~controllers.smc.ASTSMCGains` field
 with its reason in its docstring: axial (drum-mode) damping, the drum inertia in the
 torque (``i / rho^2`` = 0.39 kg per cable, which the platform model lacks), the elastic
-stretch correction of the encoder lengths, a boundary layer of the super-twisting law
+stretch correction of the encoder lengths (with the feed-forward tensions, so that it
+does not lag along the circle), a boundary layer of the super-twisting law
 (``delta`` = 0.04 m/s translation, 0.1 rad/s rotation) and the drivetrain friction at
 the reference speed (the identified viscous and Coulomb levels,
 :data:`IDENTIFIED_FRICTION`). Gains are stiffer than §4.2.6's (``epsilon = 0.3``,
@@ -46,35 +47,38 @@ of an event (so they include the loaded circle during a push); ``..._no_event_..
 leave out every event and the 3 s after it: the tracking accuracy on the circle.  Thesis: within +-0.01 m and
 +-0.001 deg, converged in < 0.5 s.
 
-Why the orientation stays above 0.01 deg at the events (measured: 0.34 deg peak at the
-payload step, 0.14-0.31 deg at the push steps, 0.012 deg RMS; between the events 0.024
-deg under the -100 N push and 0.012 deg with no event, the peaks at the drums' reversals,
-where the stiction the controller is not told of breaks away -- 0.021 deg without the
-friction feed-forward): the drums are in the platform's dynamics. With ``i / rho^2 =
-0.39 kg`` per cable the effective mass ``M + J^T diag(i / rho^2) J`` is far from
-block-diagonal on the MiCaRoSi (its platform points sit +-0.11 m above and below the
-origin), so a force through the origin also turns the platform: the 100 N step along x
-accelerates it by (7.1, 4.5, 12.9) rad/s^2 at the start of the circle (``(M + J^T M_d
-J)^{-1} F``), and a step of cable tension can only reach the platform through the
-drum-on-cable mode (~60 Hz). The bound: the scenario ``micarosi_disturbance_known``
-tells the stack every wrench the moment it starts (an ideal disturbance observer; the
-cancelling torques still take the 2 ms torque path): it keeps the position within 1.1 mm
-and still turns the platform by up to 0.19 deg at a step (measured), so no estimate of
-the pushes fed to this stack reaches 0.01 deg. The time scale is the reason: with the
-torques held, the -100 N step alone turns the platform by 0.001 deg after 3 ms, 0.012
-deg after 6 ms and 0.045 deg after 10 ms (the 50 N payload: 0.0015 / 0.016 / 0.058 deg;
-:func:`held_torque_rotation`), so the cancelling tensions must be on the platform within
-about 5 ms of the start, while this stack's answer takes the sample (up to 1 ms), the
-2.6 ms torque path and then the drum-on-cable mode (a quarter period ~4 ms) to arrive.
-Meeting 0.01 deg at a step takes a controller that plans the drums' torque
-transients, beyond the thesis's stack; the robot allows it: the scenario
-``micarosi_step_transient`` (:mod:`scenarios.step_transient`) plans such transients on
-this simulated robot and, knowing the step 2 ms after its onset, holds the push to
-0.0037 deg and the payload to 0.0048 deg (with the drivetrain's viscous friction; with
-its stiction too the plan has to be corrected in the loop). With
-pushes that rise over 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on
-10 s excerpts). The criterion is kept as the issue states it, so the scenario reports
-``passed: false`` on orientation."""
+Away from the events the circle is held within 0.0076 deg and 0.10 mm (160 s, measured;
+0.018 deg between the events, under the -100 N push).  It was 0.0123 deg with the
+stretch correction on the plain low-passed tensions: in some laps the filter's lag (up
+to 1.7 N on one cable, against the true tensions) read as 0.009 deg of yaw in the
+forward kinematics, and the stack held that pose.
+
+Why the orientation stays above 0.01 deg at the events (measured: 0.33 deg peak at the
+payload step, 0.14-0.31 deg at the push steps, 0.0115 deg RMS): the drums are in the
+platform's dynamics. With ``i / rho^2 = 0.39 kg`` per cable the effective mass ``M + J^T
+diag(i / rho^2) J`` is far from block-diagonal on the MiCaRoSi (its platform points sit
++-0.11 m above and below the origin), so a force through the origin also turns the
+platform: the 100 N step along x accelerates it by (7.1, 4.5, 12.9) rad/s^2 at the start
+of the circle (``(M + J^T M_d J)^{-1} F``), and a step of cable tension can only reach
+the platform through the drum-on-cable mode (~60 Hz). The bound: the scenario
+``micarosi_disturbance_known`` tells the stack every wrench the moment it starts (an
+ideal disturbance observer; the cancelling torques still take the 2 ms torque path): it
+keeps the position within 1.1 mm and still turns the platform by up to 0.19 deg at a
+step (measured), so no estimate of the pushes fed to this stack reaches 0.01 deg. The
+time scale is the reason: with the torques held, the -100 N step alone turns the
+platform by 0.001 deg after 3 ms, 0.012 deg after 6 ms and 0.045 deg after 10 ms (the 50
+N payload: 0.0015 / 0.016 / 0.058 deg; :func:`held_torque_rotation`), so the cancelling
+tensions must be on the platform within about 5 ms of the start, while this stack's
+answer takes the sample (up to 1 ms), the 2.6 ms torque path and then the drum-on-cable
+mode (a quarter period ~4 ms) to arrive. Meeting 0.01 deg at a step takes a controller
+that plans the drums' torque transients, beyond the thesis's stack; the robot allows it:
+the scenario ``micarosi_step_transient`` (:mod:`scenarios.step_transient`) plans such
+transients on this simulated robot and, knowing the step 2 ms after its onset, holds the
+push to 0.0037 deg and the payload to 0.0048 deg (with the drivetrain's viscous
+friction; with its stiction too the plan has to be corrected in the loop). With pushes
+that rise over 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s
+excerpts, with the plain low-passed stretch tensions). The criterion is kept as the
+issue states it, so the scenario reports ``passed: false`` on orientation."""
 
 from __future__ import annotations
 
@@ -131,7 +135,8 @@ def gains(dt: float) -> StackGains:
             lam=20.0 * trans + 30.0 * rot, lambda1_min=30.0 * trans + 80.0 * rot,
             boundary_layer=0.04 * trans + 0.1 * rot,
         ),
-        axial_damping=250.0, drum_inertia=True, stretch_compensation=True, friction_feedforward=True,
+        axial_damping=250.0, drum_inertia=True, stretch_compensation=True, stretch_feedforward=True,
+        friction_feedforward=True,
     )  # fmt: skip
 
 

@@ -1,6 +1,6 @@
 """Scenario ``micarosi_step_transient``: how little a step may turn the MiCaRoSi, at best.
 
-``micarosi_disturbance`` fails its orientation criterion at the steps (0.34 deg against
+``micarosi_disturbance`` fails its orientation criterion at the steps (0.33 deg against
 0.01 deg), and even told every wrench the moment it starts (``micarosi_disturbance_known``)
 the thesis's stack lets 0.19 deg through.  This scenario asks the physical question
 beneath: is there *any* sequence of motor torques that holds the platform within 0.01

@@ -82,7 +82,7 @@ class GainsModel(_Strict):
             fk_residual_tol=current.fk_residual_tol, axial_damping=self.axial_damping,
             drum_inertia=self.drum_inertia, stretch_compensation=self.stretch_compensation,
             friction_feedforward=self.friction_feedforward, friction_width=current.friction_width,
-            stretch_filter=current.stretch_filter,
+            stretch_filter=current.stretch_filter, stretch_feedforward=current.stretch_feedforward,
             friction=replace(current.friction or FrictionCompensationGains(), lambda1=self.friction_lambda1,
                              lambda2=self.friction_lambda2) if self.friction_compensation else None,
         )  # fmt: skip

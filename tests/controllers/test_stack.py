@@ -230,6 +230,39 @@ def test_stretched_lengths_are_the_true_cable_lengths_far_from_homing():
     assert max(first_order) > 20 * max(exact)
 
 
+def test_feedforward_tensions_take_the_lag_out_of_the_stretch_correction():
+    """Along the circle the tensions change by some 10 N/s: the plain 0.1 s low-pass of the
+    commanded tensions lags by about 1 N, whose stretch the forward kinematics reads as a
+    pose error.  With the feed-forward tensions (only the feedback part low-passed) the
+    measured pose is much closer to the true one."""
+    elastic = ROBOT.replace(effects={"cable_elasticity": {}})
+    p0 = np.r_[0.15, -0.145, 0.85, 0.0, 0.0, 0.0]
+
+    def fk_error(ff: bool) -> tuple[float, float]:
+        g = StackGains(
+            astsmc=ASTSMCGains(sample_time=1e-3), axial_damping=150.0, stretch_compensation=True,
+            stretch_feedforward=ff,
+        )  # fmt: skip
+        stack = Stack(ROBOT, g)
+        drive = homed_drive(elastic, stack, p0)
+        pos, rot, statuses = [], [], set()
+        for k in range(5000):
+            out = stack.update(drive.read(), smooth_circle(k * 1e-3, p0))
+            drive.write(out.command)
+            statuses.add(out.status)
+            if k >= 1500:
+                err = out.pose - drive.plant.state.pose
+                pos.append(np.abs(err[:3]).max())
+                rot.append(np.abs(err[3:]).max())
+        assert statuses == {"ok"}
+        return float(max(pos)), float(max(rot))
+
+    (pos_lp, rot_lp), (pos_ff, rot_ff) = fk_error(False), fk_error(True)
+    assert pos_lp > 2e-5  # the lag is visible: 33 um, 0.009 deg measured
+    assert pos_ff < 0.5 * pos_lp, (pos_ff, pos_lp)
+    assert rot_ff < 0.7 * rot_lp, (rot_ff, rot_lp)
+
+
 def test_a_known_external_wrench_is_cancelled_by_the_cables():
     """A 20 N push along x from 0.2 s: told the push, the stack distributes the cancelling
     tensions in the same cycle and the platform barely moves; not told, the ASTSMC has to

@@ -194,6 +194,26 @@ def test_boundary_layer_gains_round_trip_and_are_range_checked(running: Running)
     assert c.get("/gains").json()["boundary_layer"] == [0.0] * 6  # nothing half-applied
 
 
+def test_a_gains_update_keeps_what_the_rest_api_does_not_carry() -> None:
+    """PUT /gains sets the REST fields; the stack's other settings (the output mode, the
+    stretch filter and its feed-forward tensions, the friction width, the FK tolerance)
+    stay as the service had them, not reset to the defaults."""
+    from controllers.smc import ASTSMCGains
+    from controllers.stack import OutputMode, StackGains
+    from server.api import GainsModel
+    from server.service import gains_to_dict
+
+    current = StackGains(
+        astsmc=ASTSMCGains(sample_time=1e-3), output=OutputMode.POSITION, stretch_filter=0.05,
+        stretch_feedforward=True, friction_width=0.1, fk_residual_tol=2e-3,
+    )  # fmt: skip
+    body = {k: v for k, v in gains_to_dict(current).items() if k != "output"}
+    new = GainsModel(**{**body, "axial_damping": 99.0}).to_gains(current)
+    assert new.axial_damping == 99.0
+    assert new.output is OutputMode.POSITION and new.stretch_filter == 0.05
+    assert new.stretch_feedforward is True and new.friction_width == 0.1 and new.fk_residual_tol == 2e-3
+
+
 def test_friction_feedforward_is_refused_without_a_friction_model(running: Running) -> None:
     """The service's robot file models no drivetrain friction: switching the feed-forward on
     is a 422 naming it, and the loop keeps its gains."""
