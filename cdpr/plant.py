@@ -1686,8 +1686,8 @@ class CommandChannelBank:
     the parameters of the new mode when an axis changes mode.  The dead time is a ring
     buffer of ``capacity + 1`` samples (``capacity`` the longest dead time in samples);
     the outputs are those of ``m`` :class:`CommandChannel` to the bit (same arithmetic,
-    elementwise), for one vectorised step per call instead of ``m`` calls (about 8 us
-    against 60 us per period for the MiCaRoSi's eight axes).
+    elementwise), for one vectorised step per call instead of ``m`` calls (19 us against
+    59 us per period for the MiCaRoSi's eight axes, measured here).
     """
 
     def __init__(self, m: int, width: int, dt: float, capacity: int) -> None:

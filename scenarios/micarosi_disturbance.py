@@ -63,22 +63,23 @@ of the circle (``(M + J^T M_d J)^{-1} F``), and a step of cable tension can only
 the platform through the drum-on-cable mode (~60 Hz). The bound: the scenario
 ``micarosi_disturbance_known`` tells the stack every wrench the moment it starts (an
 ideal disturbance observer; the cancelling torques still take the 2 ms torque path): it
-keeps the position within 1.1 mm and still turns the platform by up to 0.19 deg at a
-step (measured), so no estimate of the pushes fed to this stack reaches 0.01 deg. The
-time scale is the reason: with the torques held, the -100 N step alone turns the
-platform by 0.001 deg after 3 ms, 0.012 deg after 6 ms and 0.045 deg after 10 ms (the 50
-N payload: 0.0015 / 0.016 / 0.058 deg; :func:`held_torque_rotation`), so the cancelling
-tensions must be on the platform within about 5 ms of the start, while this stack's
-answer takes the sample (up to 1 ms), the 2.6 ms torque path and then the drum-on-cable
-mode (a quarter period ~4 ms) to arrive. Meeting 0.01 deg at a step takes a controller
-that plans the drums' torque transients, beyond the thesis's stack; the robot allows it:
-the scenario ``micarosi_step_transient`` (:mod:`scenarios.step_transient`) plans such
-transients on this simulated robot and, knowing the step 2 ms after its onset, holds the
-push to 0.0037 deg and the payload to 0.0048 deg (with the drivetrain's viscous
-friction; with its stiction too the plan has to be corrected in the loop). With pushes
-that rise over 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s
-excerpts, with the plain low-passed stretch tensions). The criterion is kept as the
-issue states it, so the scenario reports ``passed: false`` on orientation."""
+keeps the position within 1.0 mm and still turns the platform by up to 0.085 deg at a
+step (measured; 0.19 deg with the plain low-passed stretch tensions), so no estimate of
+the pushes fed to this stack reaches 0.01 deg. The time scale is the reason: with the
+torques held, the -100 N step alone turns the platform by 0.001 deg after 3 ms, 0.012
+deg after 6 ms and 0.045 deg after 10 ms (the 50 N payload: 0.0015 / 0.016 / 0.058 deg;
+:func:`held_torque_rotation`), so the cancelling tensions must be on the platform within
+about 5 ms of the start, while this stack's answer takes the sample (up to 1 ms), the
+2.6 ms torque path and then the drum-on-cable mode (a quarter period ~4 ms) to arrive.
+Meeting 0.01 deg at a step takes a controller that plans the drums' torque transients,
+beyond the thesis's stack; the robot allows it: the scenario ``micarosi_step_transient``
+(:mod:`scenarios.step_transient`) plans such transients on this simulated robot and,
+knowing the step 2 ms after its onset, holds the push to 0.0037 deg and the payload to
+0.0048 deg (with the drivetrain's viscous friction; with its stiction too the plan has
+to be corrected in the loop). With pushes that rise over 0.5 s (cosine ramps) the events
+stay at 0.03-0.07 deg (measured on 10 s excerpts, with the plain low-passed stretch
+tensions). The criterion is kept as the issue states it, so the scenario reports
+``passed: false`` on orientation."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 ``micarosi_disturbance`` fails its orientation criterion at the steps (0.33 deg against
 0.01 deg), and even told every wrench the moment it starts (``micarosi_disturbance_known``)
-the thesis's stack lets 0.19 deg through.  This scenario asks the physical question
+the thesis's stack lets 0.085 deg through.  This scenario asks the physical question
 beneath: is there *any* sequence of motor torques that holds the platform within 0.01
 deg of rotation after a step of the scenario's wrenches, on the same simulated robot
 (elastic cables, drums, 2 ms torque dead time and 0.58 ms lag, encoder quantisation,
@@ -41,17 +41,17 @@ enough: the optimum of a single LP on pulse responses at the start predicts 0.00
 and gives 0.22 deg on the plant (measured), because the drums swing far and the
 open-loop plant is unstable.
 
-**Findings** (``cdpr scenario run micarosi_step_transient --json``, 66 to 119 s): known 2 ms
-late, the push is held to 0.0037 deg and the payload to 0.0048 deg over the 62 ms after
-the step (1.2 and 1.3 deg with the torques held), tensions inside 5--150 N: the robot's
-mechanics allow the criterion.  Replayed open loop with the stiction on, the same
+**Findings** (``cdpr scenario run micarosi_step_transient --json``, 66 to 119 s): known
+2 ms late, the push is held to 0.0037 deg and the payload to 0.0048 deg over the 62 ms
+after the step (1.2 and 1.3 deg with the torques held), tensions inside 5--150 N: the
+robot's mechanics allow the criterion. Replayed open loop with the stiction on, the same
 torques give 0.17 and 0.37 deg: stiction (30 % above the Coulomb level, break-away at
-rest) decides which drums move, so a transient that meets 0.01 deg has to be planned
-and corrected in the loop, from the drums' encoders, which the thesis's stack does
-not do.  Planned on the plant with stiction directly, the same method reaches 0.005 to
-0.010 deg for the push and 0.012 to 0.054 deg for the payload, depending on its first
-trust radius and how fast the radius shrinks (measured, 10 to 30 programmes): a local
-method on a non-smooth plant.
+rest) decides which drums move, so a transient that meets 0.01 deg has to be planned and
+corrected in the loop, from the drums' encoders, which the thesis's stack does not do.
+Planned on the plant with stiction directly, the same method reaches 0.005 to 0.010 deg
+for the push and 0.012 to 0.054 deg for the payload, depending on its first trust radius
+and how fast the radius shrinks (measured, 10 to 30 programmes): a local method on a
+non-smooth plant.
 
 **Why 2 ms.**  The step reaches the drums through the cables at once: with the torques
 held, the push has moved the drums by up to 2, 27 and 117 encoder counts (of 2^20 per
@@ -62,15 +62,15 @@ after its onset, and the second resolves it to half a count in 27 (push) or 8
 (payload): ``known_after`` = 2 ms is what an encoder-fed detector can know, not an
 idealisation of it.
 
-Metrics per wrench (``push``: the -100 N along x of 122 s, ``payload``: the -50 N of
-55 s): ``<name>_orient_deg`` (the peak rotation over the window with the torques found,
+Metrics per wrench (``push``: the -100 N along x of 122 s, ``payload``: the -50 N of 55
+s): ``<name>_orient_deg`` (the peak rotation over the window with the torques found,
 viscous friction), ``<name>_held_orient_deg`` (the same window with the torques held),
-``<name>_orient_with_stiction_deg`` (the torques found, replayed with the full friction),
-``<name>_min_tension_N`` / ``<name>_max_tension_N`` (with the torques found),
-``<name>_max_torque_step_Nm``, ``<name>_encoder_counts_{1,2,3}ms`` (:func:`encoder_signal`
-with the full friction: how many encoder counts the step has moved the drums by, 1, 2
-and 3 ms after its onset, against the same robot without it).  ``passed``: both peaks within 0.01 deg with the
-tensions inside the limits.
+``<name>_orient_with_stiction_deg`` (the torques found, replayed with the full
+friction), ``<name>_min_tension_N`` / ``<name>_max_tension_N`` (with the torques found),
+``<name>_max_torque_step_Nm``, ``<name>_encoder_counts_{1,2,3}ms``
+(:func:`encoder_signal` with the full friction: how many encoder counts the step has
+moved the drums by, 1, 2 and 3 ms after its onset, against the same robot without it).
+``passed``: both peaks within 0.01 deg with the tensions inside the limits.
 """
 
 from __future__ import annotations
