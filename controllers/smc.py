@@ -55,6 +55,7 @@ from cdpr.arguments import check_vector
 from cdpr.dynamics import Feedforward, PlatformLike, PlatformParams
 from cdpr.rotations import world_rates_to_euler_rates
 from cdpr.types import FloatArray, Wrench
+from controllers.handover import HandoverLock
 
 __all__ = [
     "SMCGains",
@@ -329,7 +330,7 @@ def _resolve_params(platform: PlatformLike | PlatformParams, g: float | None) ->
     return p
 
 
-class _TaskSpaceSMC:
+class _TaskSpaceSMC(HandoverLock):
     """Common machinery: inputs, feed-forward, gain hand-over at cycle boundaries."""
 
     def __init__(self, platform: PlatformLike | PlatformParams, g: float | None) -> None:

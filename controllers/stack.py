@@ -42,6 +42,7 @@ from controllers.friction import (
     FrictionCompensationGains,
     tension_length_offset,
 )
+from controllers.handover import HandoverLock
 from controllers.smc import AdaptiveSuperTwisting, ASTSMCGains
 from controllers.tension import RealTimeDistributor, Reference
 
@@ -266,7 +267,7 @@ class StackOutput:
     friction_kc: FloatArray | None = None
 
 
-class Stack:
+class Stack(HandoverLock):
     """The control stack; see the module docstring.
 
     Parameters

@@ -124,6 +124,7 @@ from cdpr.arguments import check_vector
 from cdpr.dynamics import PlatformLike, PlatformParams, regular_form_A_dot
 from cdpr.rotations import euler_rates_to_world_rates, rpy_to_matrix, world_rates_to_euler_rates
 from cdpr.types import FloatArray, Wrench
+from controllers.handover import HandoverLock
 
 __all__ = [
     "N_PARAMS",
@@ -457,7 +458,7 @@ def _resolve_params(platform: PlatformLike | PlatformParams, g: float | None) ->
 
 
 # --- controller ----------------------------------------------------------------------------
-class AdaptiveTerminalSMC:
+class AdaptiveTerminalSMC(HandoverLock):
     """Adaptive nonsingular terminal sliding-mode controller (Table 3.3 baseline).
 
     The exact law is in the module docstring.  Per cycle (state ``xbar``, period ``dt``):

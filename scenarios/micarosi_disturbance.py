@@ -75,8 +75,10 @@ Meeting 0.01 deg at a step takes a controller that plans the drums' torque trans
 beyond the thesis's stack; the robot allows it: the scenario ``micarosi_step_transient``
 (:mod:`scenarios.step_transient`) plans such transients on this simulated robot and,
 knowing the step 2 ms after its onset, holds the push to 0.0037 deg and the payload to
-0.0048 deg (with the drivetrain's viscous friction; with its stiction too the plan has
-to be corrected in the loop). With pushes that rise over 0.5 s (cosine ramps) the events
+0.0048 deg (with the drivetrain's viscous friction), and ``micarosi_closed_loop_transient``
+(:mod:`scenarios.closed_loop_transient`) does it in the loop, stiction on: this stack
+told the step 2 ms late plus a planned 20 ms torque transient holds the push to 0.0076
+deg and the payload to 0.0093 deg. With pushes that rise over 0.5 s (cosine ramps) the events
 stay at 0.03-0.07 deg (measured on 10 s excerpts, with the plain low-passed stretch
 tensions). The criterion is kept as the issue states it, so the scenario reports
 ``passed: false`` on orientation."""

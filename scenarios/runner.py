@@ -101,6 +101,7 @@ _MODULES = (
     "scenarios.astsmc_vs_tsmc",
     "scenarios.micarosi_disturbance",
     "scenarios.step_transient",
+    "scenarios.closed_loop_transient",
     "scenarios.friction",
     "scenarios.ukf_estimation",
     "scenarios.cables",

@@ -47,7 +47,8 @@ after the step (1.2 and 1.3 deg with the torques held), tensions inside 5--150 N
 robot's mechanics allow the criterion. Replayed open loop with the stiction on, the same
 torques give 0.17 and 0.37 deg: stiction (30 % above the Coulomb level, break-away at
 rest) decides which drums move, so a transient that meets 0.01 deg has to be planned and
-corrected in the loop, from the drums' encoders, which the thesis's stack does not do.
+corrected in the loop, from the drums' encoders, which the thesis's stack does not do
+(:mod:`scenarios.closed_loop_transient` does so: 0.0076 and 0.0093 deg in the loop).
 Planned on the plant with stiction directly, the same method reaches 0.005 to 0.010 deg
 for the push and 0.012 to 0.054 deg for the payload, depending on its first trust radius
 and how fast the radius shrinks (measured, 10 to 30 programmes): a local method on a

@@ -263,6 +263,32 @@ def test_feedforward_tensions_take_the_lag_out_of_the_stretch_correction():
     assert rot_ff < 0.7 * rot_lp, (rot_ff, rot_lp)
 
 
+def test_a_copy_of_the_stack_mid_run_continues_as_the_original_and_keeps_its_own_gains():
+    """A planner restarts the loop from snapshots: ``copy.deepcopy`` of a running stack (and
+    its drive) gives the same commands as the original from there on, and gains handed to
+    the copy do not reach the original (each has its own hand-over lock)."""
+    import copy
+    import threading
+
+    stack = Stack(ROBOT)
+    drive = homed_drive(ROBOT, stack, circle(0.0, np.r_[0.15, -0.145, 0.85]).pose)
+    p0 = drive.plant.pose0.copy()
+    for k in range(300):
+        drive.write(stack.update(drive.read(), smooth_circle(k * 1e-3, p0)).command)
+    twin, twin_drive = copy.deepcopy((stack, drive))
+    assert twin._lock is not stack._lock and isinstance(twin.ctrl._lock, type(threading.Lock()))
+    for k in range(300, 600):
+        a = stack.update(drive.read(), smooth_circle(k * 1e-3, p0))
+        b = twin.update(twin_drive.read(), smooth_circle(k * 1e-3, p0))
+        np.testing.assert_array_equal(a.command.setpoints, b.command.setpoints)
+        drive.write(a.command)
+        twin_drive.write(b.command)
+    twin.set_gains(StackGains(axial_damping=42.0))
+    twin.update(twin_drive.read(), smooth_circle(0.6, p0))
+    stack.update(drive.read(), smooth_circle(0.6, p0))
+    assert twin.gains.axial_damping == 42.0 and stack.gains.axial_damping == 0.0
+
+
 def test_a_known_external_wrench_is_cancelled_by_the_cables():
     """A 20 N push along x from 0.2 s: told the push, the stack distributes the cancelling
     tensions in the same cycle and the platform barely moves; not told, the ASTSMC has to
