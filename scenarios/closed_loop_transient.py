@@ -168,7 +168,7 @@ def closed_loop_transient(
     ``window`` (s, >= ``horizon``): the span the optimisation looks at; ``check`` (s, >=
     ``window``): the span the reported peaks are taken over; ``onset`` (s, >= 5, after the
     initial convergence as in ``micarosi_disturbance``'s metrics): when the step comes on
-    the circle; ``damping``: weight of ``|du|^2`` in each step (>= 0);
+    the circle; ``damping``: weight of ``|du|^2`` in each step (> 0);
     ``difference_step`` (N m) of the forward differences; ``max_torque_step`` (N m): bound
     of every added torque; ``progress(iteration, window_peak_deg)`` after each step.
     """
@@ -188,8 +188,8 @@ def closed_loop_transient(
     for name, val in (("difference_step", difference_step), ("max_torque_step", max_torque_step)):
         if not (math.isfinite(val) and val > 0):
             raise ValueError(f"{name}: must be > 0 N m, got {val}")
-    if not (math.isfinite(damping) and damping >= 0):
-        raise ValueError(f"damping: must be finite and >= 0, got {damping}")
+    if not (math.isfinite(damping) and damping > 0):
+        raise ValueError(f"damping: must be finite and > 0 (it keeps each step regular), got {damping}")
     loop = _Loop(robot, w, known_after, onset, check, seed)
     m, H, nw = robot.m, int(round(horizon / dt)), int(round(window / dt))
     f_lo, f_hi = robot.tension.min - 1e-6, robot.tension.max + 1e-6

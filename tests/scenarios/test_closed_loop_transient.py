@@ -38,7 +38,7 @@ def test_a_planned_transient_lowers_the_rotation_the_loop_lets_through_and_repla
         ({"check": 0.01}, "check"),
         ({"onset": 4.0}, "onset"),
         ({"iterations": 0}, "iterations"),
-        ({"damping": -1.0}, "damping"),
+        ({"damping": 0.0}, "damping"),
         ({"difference_step": 0.0}, "difference_step"),
         ({"max_torque_step": float("nan")}, "max_torque_step"),
     ],
