@@ -40,6 +40,9 @@ from __future__ import annotations
 
 import copy
 import math
+import multiprocessing
+import os
+import pickle
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -145,6 +148,26 @@ class _Loop:
         return _Run(rpy, pos, f_min, f_max)
 
 
+_WORKER_LOOP: _Loop | None = None  # a pool worker's copy of the loop (see _init_worker)
+
+
+def _init_worker(blob: bytes) -> None:
+    global _WORKER_LOOP
+    _WORKER_LOOP = pickle.loads(blob)
+
+
+def _worker_residual(task: tuple[FloatArray, int]) -> FloatArray:
+    """The residual of one run in a pool worker: ``task`` is ``(u, n)``."""
+    assert _WORKER_LOOP is not None, "the worker was not initialised with the loop"
+    u, n = task
+    return _WORKER_LOOP.run(u, n).residual
+
+
+def default_workers() -> int:
+    """Worker processes for the sensitivities: the CPUs this process may use, at most 4."""
+    return max(1, min(4, len(os.sched_getaffinity(0))))
+
+
 def closed_loop_transient(
     robot: RobotConfig,
     wrench: list[float],
@@ -158,6 +181,7 @@ def closed_loop_transient(
     difference_step: float = 1e-3,
     max_torque_step: float = 3.0,
     seed: int = 0,
+    workers: int = 1,
     progress: Callable[[int, float], None] | None = None,
 ) -> ClosedLoopTransient:
     """The torque transient that, added to the stack's torques, holds off a step of
@@ -170,7 +194,9 @@ def closed_loop_transient(
     initial convergence as in ``micarosi_disturbance``'s metrics): when the step comes on
     the circle; ``damping``: weight of ``|du|^2`` in each step (> 0);
     ``difference_step`` (N m) of the forward differences; ``max_torque_step`` (N m): bound
-    of every added torque; ``progress(iteration, window_peak_deg)`` after each step.
+    of every added torque; ``workers``: processes that run the ``m H`` sensitivity runs
+    of a step (each gets a pickled copy of the loop once; the same figures as one
+    process, to the bit); ``progress(iteration, window_peak_deg)`` after each step.
     """
     dt = robot.sample_times.control
     w = np.asarray(wrench, dtype=float)
@@ -188,10 +214,34 @@ def closed_loop_transient(
     for name, val in (("difference_step", difference_step), ("max_torque_step", max_torque_step)):
         if not (math.isfinite(val) and val > 0):
             raise ValueError(f"{name}: must be > 0 N m, got {val}")
+    if workers < 1:
+        raise ValueError(f"workers: must be >= 1, got {workers}")
     if not (math.isfinite(damping) and damping > 0):
         raise ValueError(f"damping: must be finite and > 0 (it keeps each step regular), got {damping}")
     loop = _Loop(robot, w, known_after, onset, check, seed)
     m, H, nw = robot.m, int(round(horizon / dt)), int(round(window / dt))
+    # spawned, not forked: the caller may have threads (a test runner, a service)
+    pool = (
+        multiprocessing.get_context("spawn").Pool(workers, _init_worker, (pickle.dumps(loop),))
+        if workers > 1
+        else None
+    )
+    try:
+        return _optimise(loop, robot, m, H, nw, iterations, damping, difference_step, max_torque_step, check,
+                         pool, progress)  # fmt: skip
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+
+
+def _optimise(
+    loop: _Loop, robot: RobotConfig, m: int, H: int, nw: int, iterations: int, damping: float,
+    difference_step: float, max_torque_step: float, check: float,
+    pool: multiprocessing.pool.Pool | None, progress: Callable[[int, float], None] | None,
+) -> ClosedLoopTransient:  # fmt: skip
+    """The Gauss-Newton iteration of :func:`closed_loop_transient` on ``loop``."""
+    dt = robot.sample_times.control
     f_lo, f_hi = robot.tension.min - 1e-6, robot.tension.max + 1e-6
     u = np.zeros((H, m))
     cur = loop.run(u, nw)
@@ -199,12 +249,17 @@ def closed_loop_transient(
     history = [best]
     for it in range(iterations):
         y = cur.residual
-        G = np.empty((y.size, H * m))
+        tasks = []
         for j in range(H):
             for i in range(m):
                 du = u.copy()
                 du[j, i] += difference_step
-                G[:, j * m + i] = (loop.run(du, nw).residual - y) / difference_step
+                tasks.append((du, nw))
+        if pool is None:
+            residuals = [loop.run(du, n).residual for du, n in tasks]
+        else:
+            residuals = pool.map(_worker_residual, tasks)
+        G = (np.array(residuals).T - y[:, None]) / difference_step  # column j m + i: u[j, i]
         step = -np.linalg.solve(G.T @ G + damping * np.eye(H * m), G.T @ y).reshape(H, m)
         accepted = False
         for scale in (1.0, 0.5, 0.25):
@@ -243,7 +298,7 @@ def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioR
         def say(it: int, peak: float, name: str = name) -> None:  # minutes of work: progress on stderr
             print(f"  {name}: iteration {it + 1}, {peak:.4f} deg in the window", file=sys.stderr, flush=True)
 
-        r = closed_loop_transient(robot, wrench, seed=seed, progress=say)
+        r = closed_loop_transient(robot, wrench, seed=seed, workers=default_workers(), progress=say)
         results[name] = r
         metrics[f"{name}_orient_deg"] = r.orient_deg
         metrics[f"{name}_told_orient_deg"] = r.told_orient_deg

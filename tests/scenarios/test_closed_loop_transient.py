@@ -28,6 +28,14 @@ def test_a_planned_transient_lowers_the_rotation_the_loop_lets_through_and_repla
     assert ROBOT.tension.min <= r.min_tension_N < r.max_tension_N <= ROBOT.tension.max
 
 
+def test_worker_processes_give_the_same_plan_to_the_bit():
+    """The sensitivities run in two spawned processes, each on a pickled copy of the loop."""
+    one = closed_loop_transient(ROBOT, STEPS["payload"], iterations=1, **SHORT)
+    two = closed_loop_transient(ROBOT, STEPS["payload"], iterations=1, workers=2, **SHORT)
+    np.testing.assert_array_equal(two.torques, one.torques)
+    assert two.history == one.history and two.orient_deg == one.orient_deg
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
@@ -41,6 +49,7 @@ def test_a_planned_transient_lowers_the_rotation_the_loop_lets_through_and_repla
         ({"damping": 0.0}, "damping"),
         ({"difference_step": 0.0}, "difference_step"),
         ({"max_torque_step": float("nan")}, "max_torque_step"),
+        ({"workers": 0}, "workers"),
     ],
 )
 def test_bad_arguments_are_named(kwargs: dict, match: str) -> None:
