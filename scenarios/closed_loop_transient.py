@@ -22,9 +22,14 @@ every ``u[j, i]`` are forward differences of runs restarted from the same snapsh
 ``+-max_torque_step``; a candidate is accepted when its peak angle over the window is
 smaller and the true tensions stay inside the robot file's limits.  The iteration ends
 after ``iterations`` steps or the first that finds no better candidate.  Every figure is
-measured on the loop, not predicted.
+measured on the loop, not predicted.  The path is sensitive to rounding (the plant is
+not smooth in the torques, and the damping small): the same iteration with the
+sensitivity matrix stored transposed, which changes only the last bits of ``G^T G``,
+stalled at 0.0121 and 0.0227 deg after 6 and 5 steps (measured).  The figures below are
+thus transients that exist, found by a local method, not an optimum.
 
-**Findings** (``cdpr scenario run micarosi_closed_loop_transient --json``): told 2 ms
+**Findings** (``cdpr scenario run micarosi_closed_loop_transient --json``, 150 s here with
+two worker processes, 21 closed-loop iterations of 160 runs): told 2 ms
 late, the stack alone lets the push through by 0.078 deg and the payload by 0.084 deg
 over the second after the onset (steps at 8 s on the circle); with the transient found,
 0.0076 and 0.0093 deg, the largest added torque 1.1 and 1.7 N m, tensions 19--136 N.
@@ -259,7 +264,9 @@ def _optimise(
             residuals = [loop.run(du, n).residual for du, n in tasks]
         else:
             residuals = pool.map(_worker_residual, tasks)
-        G = (np.array(residuals).T - y[:, None]) / difference_step  # column j m + i: u[j, i]
+        # column j m + i: u[j, i]; C order as filled column by column: G^T G's rounding, and
+        # with it the path of the iteration, depends on the layout (see the module docstring)
+        G = np.ascontiguousarray((np.array(residuals).T - y[:, None]) / difference_step)
         step = -np.linalg.solve(G.T @ G + damping * np.eye(H * m), G.T @ y).reshape(H, m)
         accepted = False
         for scale in (1.0, 0.5, 0.25):
