@@ -55,6 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cdpr.arguments import check_vector
 from cdpr.config import RobotConfig
 from cdpr.signals import AxisMode, Command
 from cdpr.types import FloatArray
@@ -63,7 +64,7 @@ from drivers.base import Drive
 from drivers.factory import make_drive, simulated_plant
 from scenarios.micarosi_disturbance import EFFECTS, _angle_deg, circle, controller_robot, gains
 from scenarios.runner import ScenarioResult, register
-from scenarios.step_transient import KNOWN_AFTER_S, STEPS
+from scenarios.step_transient import KNOWN_AFTER_S, STEPS, periods
 
 #: Weight of the position error against the rotation in the residual, rad/m (1 mm counts
 #: as 0.0011 deg).
@@ -204,12 +205,8 @@ def closed_loop_transient(
     process, to the bit); ``progress(iteration, window_peak_deg)`` after each step.
     """
     dt = robot.sample_times.control
-    w = np.asarray(wrench, dtype=float)
-    if w.shape != (6,) or not np.all(np.isfinite(w)):
-        raise ValueError(f"wrench: six finite values (N, N m) expected, got {wrench!r}")
-    n_late = known_after / dt
-    if not (math.isfinite(n_late) and n_late >= -1e-9 and abs(n_late - round(n_late)) < 1e-6):
-        raise ValueError(f"known_after: a multiple of the control period {dt} s and >= 0, got {known_after}")
+    w = check_vector("wrench", wrench, 6)
+    periods("known_after", known_after, dt)
     for name, val, least in (("horizon", horizon, dt), ("window", window, horizon), ("check", check, window),
                              ("onset", onset, 5.0)):  # fmt: skip
         if not (math.isfinite(val) and val >= least):

@@ -87,6 +87,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import linprog
 
+from cdpr.arguments import check_vector
 from cdpr.config import RobotConfig
 from cdpr.rotations import rpy_to_matrix, unskew
 from cdpr.signals import AxisMode, Command
@@ -182,6 +183,15 @@ def _rotation(R: FloatArray, R_calm: FloatArray) -> tuple[FloatArray, FloatArray
     return vec, ang
 
 
+def periods(name: str, value: float, dt: float) -> int:
+    """``value`` (s) in control periods ``dt``; ``ValueError`` naming ``name`` unless it is
+    a whole number of them and >= 0."""
+    n = value / dt
+    if not (math.isfinite(n) and n >= -1e-9 and abs(n - round(n)) < 1e-6):
+        raise ValueError(f"{name}: a multiple of the control period {dt} s and >= 0, got {value}")
+    return int(round(n))
+
+
 def _holding(robot: RobotConfig) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The start pose of the circle (6,), the stack's tensions (m,) N that hold it and the
     motor torques (m,) N m that give them."""
@@ -199,16 +209,12 @@ class _Problem:
         start: float, seed: int, friction: dict[str, float] | None,
     ) -> None:  # fmt: skip
         dt = robot.sample_times.control
-        w = np.asarray(wrench, dtype=float)
-        if w.shape != (6,) or not np.all(np.isfinite(w)):
-            raise ValueError(f"wrench: six finite values (N, N m) expected, got {wrench!r}")
+        w = check_vector("wrench", wrench, 6)
         for name, val in (("horizon", horizon), ("tail", tail), ("start", start)):
             if not (math.isfinite(val) and val >= dt):
                 raise ValueError(f"{name}: must be at least one control period ({dt} s), got {val}")
         for name, val in (("known_after", known_after), ("start", start)):
-            n = val / dt
-            if not (math.isfinite(n) and n >= -1e-9 and abs(n - round(n)) < 1e-6):
-                raise ValueError(f"{name}: a multiple of the control period {dt} s and >= 0, got {val}")
+            periods(name, val, dt)
         delay = known_after / dt
         pose, tensions, self.tau0 = _holding(robot)
         self.m = robot.m
