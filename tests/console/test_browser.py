@@ -165,7 +165,15 @@ def browser(chromium: str) -> Iterator[Any]:
         b = p.chromium.launch(
             executable_path=chromium,
             headless=True,
-            args=["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"],
+            # software compositing: compositing through SwiftShader's GL left the page at about
+            # 1 frame/s here (WebGL still runs on SwiftShader), and Playwright's click waits for
+            # animation frames, so clicks timed out now and then; with it, about 13 frames/s
+            args=[
+                "--no-sandbox",
+                "--use-angle=swiftshader",
+                "--enable-unsafe-swiftshader",
+                "--disable-gpu-compositing",
+            ],
         )
         try:
             yield b
@@ -205,6 +213,37 @@ def _poll(fn: Any, timeout: float = 10.0) -> Any:
         time.sleep(0.1)
         v = fn()
     return v
+
+
+_TAB_DIAG = """async (name) => {
+  const el = [...document.querySelectorAll('[role=tab]')].find(e => (e.textContent || '').trim() === name);
+  if (!el) return {found: false};
+  const frame = () => new Promise(r => requestAnimationFrame(t => r(t)));
+  const out = {found: true, visibility: document.visibilityState, hasFocus: document.hasFocus(), rects: []};
+  const t0 = performance.now();
+  for (let i = 0; i < 6; i++) {
+    const t = await Promise.race([frame(), new Promise(r => setTimeout(() => r(-1), 2000))]);
+    const b = el.getBoundingClientRect();
+    out.rects.push([Math.round(performance.now() - t0), t, b.x, b.y, b.width, b.height]);
+  }
+  const cs = getComputedStyle(el);
+  out.style = [cs.visibility, cs.display, cs.opacity, cs.pointerEvents];
+  out.animations = document.getAnimations().length;
+  return out;
+}"""
+
+
+def _tab(page: Any, name: str) -> None:
+    """Click the tab ``name``; when Playwright's wait for a visible, stable element times out,
+    print where the tab was over six animation frames and how far apart they came, then fail."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    try:
+        page.get_by_role("tab", name=name).click(timeout=30_000)
+    except PlaywrightTimeout:
+        diag = page.evaluate(_TAB_DIAG, name)
+        print(f"TAB-DIAG {name}: {diag}", flush=True)
+        raise
 
 
 def _non_blank(png: bytes, box: dict[str, float]) -> tuple[int, float]:
@@ -259,7 +298,7 @@ def test_page_loads_renders_the_scene_and_shows_the_panels(
         assert page.get_by_role("button", name=name, exact=True).is_enabled(), name
     # the e-stop stays in view whatever tab is open
     for tab in ("Tune", "Events", "Operate"):
-        page.get_by_role("tab", name=tab).click()
+        _tab(page, tab)
         b = page.get_by_role("button", name="E-STOP").bounding_box()
         assert b is not None and 0 <= b["y"] and b["y"] + b["height"] <= VIEW[1], (tab, b)
     assert operator.errors == [], operator.errors
@@ -269,7 +308,7 @@ def test_moving_a_gain_slider_changes_the_gain_the_service_reports(served: Serve
     page = operator.page
     g0 = served.http.get("/gains").json()
     try:
-        page.get_by_role("tab", name="Tune").click()
+        _tab(page, "Tune")
         thumb = _slider(page, "Λ trans")
         assert _poll(lambda: thumb.get_attribute("aria-disabled") == "false")
         assert float(thumb.get_attribute("aria-valuenow")) == pytest.approx(g0["lam"][0])
@@ -292,7 +331,7 @@ def test_moving_a_gain_slider_changes_the_gain_the_service_reports(served: Serve
         assert page.get_by_text("applied at the next cycle boundary", exact=False).count() == 1
         assert operator.errors == [], operator.errors
     finally:
-        page.get_by_role("tab", name="Operate").click()
+        _tab(page, "Operate")
         served.http.put("/gains", json=g0, headers=served.auth)
 
 
@@ -302,7 +341,7 @@ def test_the_gain_checkboxes_change_what_the_service_applies(served: Served, ope
     page = operator.page
     g0 = served.http.get("/gains").json()
     try:
-        page.get_by_role("tab", name="Tune").click()
+        _tab(page, "Tune")
         for label, key in (
             ("drum inertia feed-forward", "drum_inertia"),
             ("stretch compensation", "stretch_compensation"),
@@ -318,7 +357,7 @@ def test_the_gain_checkboxes_change_what_the_service_applies(served: Served, ope
                 assert on, (label, want)
         assert operator.errors == [], operator.errors
     finally:
-        page.get_by_role("tab", name="Operate").click()
+        _tab(page, "Operate")
         served.http.put("/gains", json=g0, headers=served.auth)
 
 
@@ -331,9 +370,9 @@ def test_estop_in_the_page_stops_the_robot_and_the_page_can_reset_it(served: Ser
     evs = served.http.get("/events", params={"since": since}).json()
     assert any(e["kind"] == "fault" and e.get("check") == "estop" for e in evs), evs
     page.get_by_text("FAULT", exact=True).wait_for(timeout=10_000)
-    page.get_by_role("tab", name="Events").click()
+    _tab(page, "Events")
     page.get_by_text("check=estop").first.wait_for(timeout=10_000)  # the fault, in the event log
-    page.get_by_role("tab", name="Operate").click()
+    _tab(page, "Operate")
     # the robot stays stopped; the page's own buttons bring it back
     time.sleep(0.5)
     assert served.state()["lifecycle"] == "fault"
@@ -397,7 +436,7 @@ def test_view_only_console_says_so_and_changes_nothing(
         for name in ("Activate", "Deactivate", "Reset fault", "Start", "Stop (hold)"):
             assert page.get_by_role("button", name=name, exact=True).is_disabled(), name
         assert page.get_by_role("button", name="E-STOP").is_enabled()  # the service takes it from anyone
-        page.get_by_role("tab", name="Tune").click()
+        _tab(page, "Tune")
         thumb = _slider(page, "Λ trans")
         assert _poll(lambda: float(thumb.get_attribute("aria-valuenow") or "nan") == g0["lam"][0])
         assert thumb.get_attribute("aria-disabled") == "true"
@@ -414,7 +453,7 @@ def test_view_only_console_says_so_and_changes_nothing(
         # and the slider was put back to the applied value
         assert _poll(lambda: float(thumb.get_attribute("aria-valuenow")) == g0["lam"][0])
         # the workspace surface the first console computed is this one's too: from the cache
-        page.get_by_role("tab", name="View").click()
+        _tab(page, "View")
         assert _poll(lambda: page.get_by_text(re.compile(r"workspace surface: [0-9.]+ m³")).count() == 1, 30)
         assert page.get_by_text("from the cache", exact=False).count() == 1
         assert pg.errors == [], pg.errors
