@@ -419,7 +419,10 @@ def test_one_percent_frame_loss_keeps_the_loop_running_and_counts_the_losses():
         # collection in a long test run) lost them too: counted, and said late
         assert expected <= stats.lost_frames - stats.late_frames <= expected + 5
         assert stats.incomplete_cycles > 0 and stale >= stats.incomplete_cycles
-        assert 0.004 < stats.lost_frames / stats.tpdo_expected < 0.04  # ~1 % TPDO + 2 x 1 % SYNC
+        # the injected losses: ~1 % TPDO + 2 x 1 % SYNC; late frames are this machine's stalls
+        # (227 of 9600 once, with the browser tests running beside this test)
+        lost = stats.lost_frames - stats.late_frames
+        assert 0.004 < lost / stats.tpdo_expected < 0.04
         assert np.abs(vr.plant.state.pose - vr.plant.pose0).max() < 1e-3  # still holding
 
 
