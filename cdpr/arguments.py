@@ -1,17 +1,20 @@
-"""Argument checks for the public, checked entry points (not the real-time fast paths).
+"""Argument checks for the public, checked entry points, and the compiled checks the
+real-time fast paths use (:func:`all_within`, :func:`all_finite`).
 
 A bad argument raises :class:`ValueError` naming it and saying what is wrong.
 """
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
+import numba
 import numpy as np
 
 from cdpr.types import FloatArray
 
-__all__ = ["check_vector"]
+__all__ = ["all_finite", "all_within", "check_vector"]
 
 
 def check_vector(name: str, value: Any, n: int) -> FloatArray:
@@ -25,3 +28,23 @@ def check_vector(name: str, value: Any, n: int) -> FloatArray:
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name}: must be finite, got {a.tolist()}")
     return a
+
+
+@numba.njit(cache=True)
+def all_within(a: FloatArray, lo: float, hi: float) -> bool:
+    """Every element of the 1-D array ``a`` in ``[lo, hi]`` (False for NaN): the bounds
+    check of the 1 kHz paths, compiled (two numpy reductions on 8 numbers cost about
+    5 us here, this call well under 1 us)."""
+    for x in a:
+        if not (x >= lo and x <= hi):
+            return False
+    return True
+
+
+_FLOAT_MAX = sys.float_info.max
+
+
+@numba.njit(cache=True)
+def all_finite(a: FloatArray) -> bool:
+    """No NaN and no infinity in the 1-D array ``a`` (:func:`all_within` the largest floats)."""
+    return all_within(a, -_FLOAT_MAX, _FLOAT_MAX)

@@ -37,6 +37,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
+from cdpr.arguments import all_within
 from cdpr.config import RobotConfig
 from cdpr.rotations import euler_rates_to_world_rates, rpy_to_matrix
 from cdpr.types import FloatArray
@@ -555,7 +556,7 @@ class ForwardKinematics:
         lmeas = np.asarray(lengths, dtype=float)
         if lmeas.shape != (self._m,):
             raise ValueError(f"lengths must have shape ({self._m},), got {lmeas.shape}")
-        if not lmeas.min() > 0.0:  # also catches NaN
+        if not all_within(lmeas, math.ulp(0.0), math.inf):  # > 0, and catches NaN
             raise ValueError(f"lengths must be finite and > 0, got {lmeas.tolist()}")
         if x0 is not None:
             x = np.array(x0, dtype=float)

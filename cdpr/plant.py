@@ -1722,10 +1722,24 @@ class CommandChannelBank:
         (a new array)."""
         w = self._w
         self._buf[w] = u
-        x = self._buf[(w - self._delay) % self._n, self._rows]
-        self._y = self._alpha * self._y + (1.0 - self._alpha) * x
+        _bank_step(self._buf, w, self._delay, self._alpha, self._y)
         self._w = (w + 1) % self._n
         return self._y.copy()
+
+
+@numba.njit(cache=True)
+def _bank_step(
+    buf: FloatArray, w: int, delay: npt.NDArray[np.intp], alpha: FloatArray, y: FloatArray
+) -> None:
+    """:meth:`CommandChannelBank.__call__`'s lag update in place, ``y = a y + (1 - a) x`` with
+    ``x`` row ``i``'s command ``delay[i]`` samples back: the same operations in the same order
+    as the array expression it replaced (bit-identical), without its fancy indexing."""
+    n = buf.shape[0]
+    for i in range(y.shape[0]):
+        r = (w - delay[i]) % n
+        a = alpha[i, 0]
+        for c in range(y.shape[1]):
+            y[i, c] = a * y[i, c] + (1.0 - a) * buf[r, i, c]
 
 
 def _equilibrium_tensions(

@@ -182,6 +182,10 @@ def euler_rates_to_body_rates(nu: npt.ArrayLike) -> FloatArray:
 def euler_rates_to_world_rates(nu: npt.ArrayLike) -> FloatArray:
     """``E_w`` with ``omega = E_w(nu) @ nu_dot``, thesis (2.9) (world-frame angular velocity)."""
     a = _as_angles(nu)
+    if a.shape == (3,):  # one pose (the 1 kHz path): the same ufuncs on scalars, no fancy indexing
+        ct, st = np.cos(a[1]), np.sin(a[1])
+        cp, sp = np.cos(a[2]), np.sin(a[2])
+        return np.array([[ct * cp, -sp, 0.0], [ct * sp, cp, 0.0], [-st, 0.0, 1.0]])
     ct, st = np.cos(a[..., 1]), np.sin(a[..., 1])
     cp, sp = np.cos(a[..., 2]), np.sin(a[..., 2])
     E = np.zeros(a.shape[:-1] + (3, 3))
@@ -201,6 +205,10 @@ def world_rates_to_euler_rates(nu: npt.ArrayLike) -> FloatArray:
     thesis excludes (``theta in (-pi/2, pi/2)``, below (3.25)).
     """
     a = _as_angles(nu)
+    if a.shape == (3,):  # one pose: as in euler_rates_to_world_rates
+        ct, st = np.cos(a[1]), np.sin(a[1])
+        cp, sp = np.cos(a[2]), np.sin(a[2])
+        return np.array([[cp / ct, sp / ct, 0.0], [-sp, cp, 0.0], [cp * st / ct, sp * st / ct, 1.0]])
     ct, st = np.cos(a[..., 1]), np.sin(a[..., 1])
     cp, sp = np.cos(a[..., 2]), np.sin(a[..., 2])
     Ei = np.zeros(a.shape[:-1] + (3, 3))

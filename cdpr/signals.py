@@ -9,11 +9,11 @@ time in s.
 from __future__ import annotations
 
 import enum
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from cdpr.arguments import all_finite
 from cdpr.types import FloatArray
 
 __all__ = ["AxisMode", "Measurement", "Command"]
@@ -77,17 +77,23 @@ class Command:
 
     def problem(self, m: int) -> str | None:
         """Why this command cannot be applied to ``m`` axes, or ``None`` when it can."""
-        sp = np.asarray(self.setpoints)
+        try:
+            sp = np.asarray(self.setpoints, dtype=float)
+        except (TypeError, ValueError):
+            return "setpoints must be numbers"
         if sp.shape != (m,):
             return f"setpoints must have shape ({m},), got {sp.shape}"
         if len(self.modes) != m:
             return f"modes must have {m} entries, got {len(self.modes)}"
         if any(not isinstance(md, AxisMode) for md in self.modes):
             return "modes must be AxisMode values"
-        if not all(math.isfinite(float(v)) for v in sp):
+        if not all_finite(sp):  # compiled: this runs every cycle
             return "setpoints must be finite"
         if self.feedforward is not None:
-            ff = np.asarray(self.feedforward)
-            if ff.shape != (m,) or not all(math.isfinite(float(v)) for v in ff):
+            try:
+                ff = np.asarray(self.feedforward, dtype=float)
+            except (TypeError, ValueError):
+                return f"feedforward must be a finite ({m},) array"
+            if ff.shape != (m,) or not all_finite(ff):
                 return f"feedforward must be a finite ({m},) array"
         return None

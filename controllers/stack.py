@@ -492,7 +492,8 @@ class Stack(HandoverLock):
                 self._started = True
             est = self.diff.update(pose).value  # rows: pose, rate, acceleration
             z1, z2 = est[0], est[1]
-        omega = euler_rates_to_world_rates(z1[3:]) @ z2[3:]
+        E = euler_rates_to_world_rates(z1[3:])  # Euler rates -> angular velocity, once per cycle
+        omega = E @ z2[3:]
         xbar = np.concatenate([pose, z2[:3], omega])
         if self._external is None:
             e = reference.pose - z1
@@ -539,8 +540,6 @@ class Stack(HandoverLock):
         feedforward_friction = (
             g.output is OutputMode.TORQUE and g.friction_feedforward and self._drive_friction is not None
         )
-        if g.drum_inertia or feedforward_friction:
-            E = euler_rates_to_world_rates(z1[3:])  # Euler rates -> angular velocity, once
         if g.drum_inertia:
             a_w = np.concatenate([acc[:3], E @ acc[3:]])
             tau = tau - self._drum * (J @ a_w)

@@ -16,6 +16,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
+from cdpr.arguments import all_finite, all_within
 from cdpr.types import FloatArray
 from cdpr.workspace import capacity_margin
 
@@ -352,7 +353,11 @@ class RealTimeDistributor:
         self._fm = _reference(self.reference, f_min, f_max)
 
     def __call__(self, A: FloatArray, wrench: FloatArray) -> tuple[FloatArray, bool]:
-        """Tensions for structure matrix ``A`` (6, m) and wrench (6,); unchecked fast path."""
+        """Tensions for structure matrix ``A`` (6, m) and wrench (6,); unchecked fast path.
+
+        A wrench that is not finite gives NaN tensions and ``False`` (not a solver error)."""
+        if not all_finite(wrench):
+            return np.full(A.shape[1], math.nan), False
         f = _icf_kernel(A, wrench, self.f_min, self.f_max, self._fm, self.tol)
-        ok = bool(f.min() >= self.f_min - self.tol and f.max() <= self.f_max + self.tol)
+        ok = all_within(f, self.f_min - self.tol, self.f_max + self.tol)
         return f, ok

@@ -101,6 +101,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
+from cdpr.arguments import all_finite
 from cdpr.config import RobotConfig
 from cdpr.plant import CommandChannelBank, Plant, PlantMeasurement, PlantParams
 from cdpr.types import FloatArray
@@ -659,8 +660,7 @@ class SimulatedDrive(Drive):
             arrays.append(pm.cable_force)
         if pm.imu is not None:
             arrays.append(pm.imu)
-        # the array's own all(): np.all's wrapper costs twice the test at this size
-        if not all(np.isfinite(a).all() for a in arrays):
+        if not all(all_finite(a) for a in arrays):  # compiled: 0.3 us each
             return None
         return Measurement(
             t=t,

@@ -180,6 +180,22 @@ def test_matrix_to_rpy_of_one_matrix_equals_the_array_path_to_the_bit() -> None:
     np.testing.assert_array_equal(matrix_to_rpy(R[7].tolist()), batch[7])
 
 
+
+def test_euler_rate_maps_of_one_pose_equal_the_array_path_to_the_bit() -> None:
+    """``E_w`` and ``E_w^-1`` of one pose take a scalar fast path (the 1 kHz stack); they must
+    be the rows of the batch, bit for bit, near the pitch singularity and with NaN too."""
+    rng = np.random.default_rng(11)
+    nus = rng.uniform(-PI, PI, (2000, 3))
+    nus[:, 1] /= 2.0
+    nus[::7, 1] = PI / 2 - 1e-9
+    nus[3::100, 2] = np.nan
+    for fn in (euler_rates_to_world_rates, world_rates_to_euler_rates):
+        batch = fn(nus)
+        one = np.array([fn(nu) for nu in nus])
+        np.testing.assert_array_equal(one, batch)
+        np.testing.assert_array_equal(fn(nus[5].tolist()), batch[5])
+        assert np.isnan(one[3::100]).any(axis=(1, 2)).all()
+
 # --- skew ----------------------------------------------------------------------------------
 @SETTINGS
 @given(vectors, vectors)

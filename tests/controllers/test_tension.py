@@ -161,5 +161,9 @@ def test_real_time_distributor_matches_the_improved_closed_form():
         assert ok == ref.feasible
         np.testing.assert_allclose(f, ref.tensions, atol=1e-6)
         np.testing.assert_allclose(A @ f, w, atol=1e-8)
+    A, w = next(iter(_random_cases(1, 11)))
+    for bad in (np.full(6, np.nan), np.r_[np.zeros(5), np.inf]):  # never inside the limits
+        f, ok = rt(A, bad)
+        assert not ok and np.isnan(f).all()
     with pytest.raises(ValueError, match="f_min < f_max"):
         RealTimeDistributor(10.0, 5.0)

@@ -105,6 +105,8 @@ def test_invalid_commands_are_not_applied():
         Command.uniform(AxisMode.TORQUE, np.r_[np.zeros(m - 1), np.inf]),
         Command.uniform(AxisMode.POSITION, m0.lengths, np.full(m, np.nan)),
         Command((8,) * m, np.zeros(m)),  # type: ignore[arg-type]  # not AxisMode values
+        Command((AxisMode.TORQUE,) * m, np.array(["0.1", "x"] * (m // 2))),  # not numbers
+        Command.uniform(AxisMode.POSITION, m0.lengths, [None] * m),  # type: ignore[arg-type]
     ]
     for k in range(20):
         assert d.write(bad[k % len(bad)]) is WriteStatus.INVALID
