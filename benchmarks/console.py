@@ -245,6 +245,7 @@ def main() -> None:
 
         pw = sync_playwright().start()
         flags = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+        flags.append("--disable-gpu-compositing")  # as the browser tests: ~13 instead of ~1 frame/s
         browser = pw.chromium.launch(executable_path=args.chromium, headless=True, args=flags)
         page = browser.new_page(viewport={"width": 1600, "height": 900})
         page.goto(console_url + ("" if args.browser_dpr is None else f"?fixedDpr={args.browser_dpr:g}"))

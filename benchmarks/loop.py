@@ -226,6 +226,7 @@ def main() -> None:
             with cap.inside():  # the driver and chromium inherit the cgroup; this process leaves
                 pw = sync_playwright().start()
                 flags = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+                flags.append("--disable-gpu-compositing")  # as the browser tests: ~13 instead of ~1 frame/s
                 browser = pw.chromium.launch(executable_path=chromium, headless=True, args=flags)
             page = browser.new_page(viewport={"width": args.browser_size[0], "height": args.browser_size[1]})
             page.goto(where)
