@@ -1702,7 +1702,6 @@ class CommandChannelBank:
         self._alpha = np.zeros((m, 1))
         self._y = np.zeros((m, width))
         self._w = 0
-        self._rows = np.arange(m)
 
     def reset(self, i: int, dead_time: float, lag: float, initial: npt.ArrayLike) -> None:
         """Row ``i`` restarts at ``initial`` (width,) with ``dead_time`` and ``lag`` (s)."""
