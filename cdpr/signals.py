@@ -77,10 +77,10 @@ class Command:
 
     def problem(self, m: int) -> str | None:
         """Why this command cannot be applied to ``m`` axes, or ``None`` when it can."""
-        try:
-            sp = np.asarray(self.setpoints, dtype=float)
-        except (TypeError, ValueError):
-            return "setpoints must be numbers"
+        sp = np.asarray(self.setpoints)
+        if sp.dtype.kind not in "fiub":  # strings, None, complex: not a set-point
+            return f"setpoints must be real numbers, got dtype {sp.dtype}"
+        sp = sp.astype(float, copy=False)
         if sp.shape != (m,):
             return f"setpoints must have shape ({m},), got {sp.shape}"
         if len(self.modes) != m:
@@ -90,10 +90,8 @@ class Command:
         if not all_finite(sp):  # compiled: this runs every cycle
             return "setpoints must be finite"
         if self.feedforward is not None:
-            try:
-                ff = np.asarray(self.feedforward, dtype=float)
-            except (TypeError, ValueError):
-                return f"feedforward must be a finite ({m},) array"
-            if ff.shape != (m,) or not all_finite(ff):
+            ff = np.asarray(self.feedforward)
+            real = ff.dtype.kind in "fiub"
+            if not real or ff.shape != (m,) or not all_finite(ff.astype(float, copy=False)):
                 return f"feedforward must be a finite ({m},) array"
         return None

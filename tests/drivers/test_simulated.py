@@ -107,6 +107,7 @@ def test_invalid_commands_are_not_applied():
         Command((8,) * m, np.zeros(m)),  # type: ignore[arg-type]  # not AxisMode values
         Command((AxisMode.TORQUE,) * m, np.array(["0.1", "x"] * (m // 2))),  # not numbers
         Command.uniform(AxisMode.POSITION, m0.lengths, [None] * m),  # type: ignore[arg-type]
+        Command((AxisMode.TORQUE,) * m, np.full(m, 0.1 + 1e-3j)),  # complex: not a torque
     ]
     for k in range(20):
         assert d.write(bad[k % len(bad)]) is WriteStatus.INVALID
