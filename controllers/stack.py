@@ -512,7 +512,8 @@ class Stack(HandoverLock):
             external_wrench = check_vector("external_wrench", external_wrench, 6)
             wrench = wrench - external_wrench
         _, J = self.kin.lengths_jacobian(pose)
-        f, ok = self.td(-J.T, wrench)
+        A = -J.T  # structure matrix (6, m), once: both distributions below use it
+        f, ok = self.td(A, wrench)
         if not ok:
             hold = self._hold("tension_infeasible", pose)
             return StackOutput(
@@ -525,7 +526,7 @@ class Stack(HandoverLock):
             if g.stretch_feedforward and w_ff is not None:
                 if external_wrench is not None:
                     w_ff = w_ff - external_wrench
-                f_ff, ok_ff = self.td(-J.T, w_ff)
+                f_ff, ok_ff = self.td(A, w_ff)
                 if not ok_ff:
                     f_ff = None
             if f_ff is None:
