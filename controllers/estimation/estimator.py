@@ -151,7 +151,7 @@ def _fk_refine(
         L, ok = _chol(J.T @ J)
         if not ok:
             break
-        h = _cho_solve(L, (J.T @ (l - lm)).reshape((6, 1)))[:, 0]
+        h = _cho_solve(L, (J.T @ (l - lm)).reshape((6, 1))).ravel()  # contiguous
         x = x - h
         if not math.isfinite(h[0] + h[1] + h[2] + h[3] + h[4] + h[5]):
             break

@@ -118,7 +118,7 @@ def _joseph(
     L, ok = _chol(0.5 * (S + S.T))
     if not ok:
         return x, P, math.inf, 2
-    Siy = _cho_solve(L, y.reshape((-1, 1)))[:, 0]
+    Siy = _cho_solve(L, y.reshape((-1, 1))).ravel()  # contiguous, for the BLAS dot
     nis = float(y @ Siy)
     if not nis <= gate:
         return x, P, nis, 1
