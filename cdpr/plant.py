@@ -2189,6 +2189,35 @@ class Plant:
         self._limit[axis] = limit
         self._neg_limit[axis] = -limit
 
+    # -- model changes (what-if copies of a running plant) -----------------------------
+    def set_event_wrench(self, event: int, wrench: npt.ArrayLike) -> None:
+        """Give external-wrench event ``event`` (its index in the ``external_wrench``
+        effect's ``events``) the wrench ``wrench`` (6,) N, N m (world frame, about the
+        platform origin) from now on; its times and ramps stay.  With ``copy.deepcopy``
+        of a drive this asks what the robot would have done under another wrench."""
+        n = self._ext.shape[0]
+        if not 0 <= event < n:
+            raise ValueError(f"event must be in [0, {n}) (the external_wrench events), got {event}")
+        w = np.asarray(wrench, dtype=float)
+        if w.shape != (6,) or not np.all(np.isfinite(w)):
+            raise ValueError(f"wrench must be a finite (6,) wrench [N, N m], got {wrench!r}")
+        self._ext[event, 2:8] = w
+        ext_w = self.params.ext_wrench.copy()
+        ext_w[event] = w
+        self.params = replace(self.params, ext_wrench=ext_w)
+
+    def drop_stiction(self) -> None:
+        """From now on the drivetrains break away at their Coulomb level (every entry of
+        the friction schedule): no stiction and no Stribeck dip, the viscous and Coulomb
+        parts unchanged.  The drivetrain as a controller that identified only those two
+        levels (:mod:`calibration.drivetrain`) models it."""
+        self._sched[:, 2] = self._sched[:, 1]
+        fr = self.params.friction
+        self.params = replace(
+            self.params,
+            friction=replace(fr, static=fr.coulomb, schedule_static=fr.schedule_coulomb),
+        )
+
     def _check_axis(self, axis: int) -> None:
         if not 0 <= axis < self.params.m:
             raise ValueError(f"axis must be in [0, {self.params.m}), got {axis}")

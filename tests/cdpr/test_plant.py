@@ -644,6 +644,55 @@ def test_external_wrench_pushes_the_platform(robot: RobotConfig) -> None:
     assert abs(e.balance + e.work_external - b0) > 10 * abs(e.balance - b0)
 
 
+def _states(p: Plant, n: int) -> np.ndarray:
+    """Pose, twist and motor angles over ``n`` control periods under sine torques."""
+    out = []
+    for _ in range(n):
+        p.step(sine_torques(p, p.t, amp=0.3, freq=3.0))
+        s = p.state
+        out.append(np.concatenate([s.pose, s.twist, s.motor_angle]))
+    return np.array(out)
+
+
+def test_set_event_wrench_runs_as_a_plant_built_with_that_wrench(robot: RobotConfig) -> None:
+    w = [0.0, -4.0, 6.0, 0.0, 0.1, 0.0]
+    ev = [{"start": 0.0505, "end": 0.2, "wrench": [0.0] * 6}, {"start": 0.08, "end": 0.09, "wrench": w}]
+    built = Plant(
+        with_effects(robot, cable_elasticity={}, external_wrench={"events": [ev[0] | {"wrench": w}, ev[1]]})
+    )
+    changed = Plant(with_effects(robot, cable_elasticity={}, external_wrench={"events": ev}))
+    before = _states(changed, 30)  # the first event's start is still ahead: its wrench may change
+    changed.set_event_wrench(0, w)
+    assert changed.params.ext_wrench[0].tolist() == w and changed.params.ext_wrench[1].tolist() == w
+    np.testing.assert_array_equal(np.vstack([before, _states(changed, 100)]), _states(built, 130))
+    changed.set_event_wrench(0, [0.0] * 6)  # and back: the platform no longer feels it
+    assert np.abs(_states(changed, 1)[0] - _states(built, 1)[0]).max() > 0
+    for event, wrench, match in (
+        (2, w, r"event must be in \[0, 2\)"),
+        (-1, w, "event must be"),
+        (0, [0.0, math.nan, 0, 0, 0, 0], "finite"),
+        (0, [1.0, 2.0], r"\(6,\)"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            changed.set_event_wrench(event, wrench)
+
+
+def test_drop_stiction_runs_as_a_plant_with_breakaway_at_coulomb(robot: RobotConfig) -> None:
+    sched = [[0.05, 0.03, 0.05]]
+    full = {**FRICTION, "schedule": sched}
+    coulomb_only = {**FRICTION, "static": FRICTION["coulomb"], "schedule": [[0.05, 0.03, 0.03]]}
+    dropped, built = (
+        Plant(with_effects(robot, friction=full)),
+        Plant(with_effects(robot, friction=coulomb_only)),
+    )
+    stiction = Plant(with_effects(robot, friction=full))
+    dropped.drop_stiction()
+    assert dropped.params.friction.static == FRICTION["coulomb"]
+    assert dropped.params.friction.schedule_static == (0.03,)
+    np.testing.assert_array_equal(_states(dropped, 150), _states(built, 150))
+    assert np.abs(_states(stiction, 150)[:, 12:] - _states(built, 150)[:, 12:]).max() > 0  # stiction shows
+
+
 # --- command channel (4.31) ---------------------------------------------------------------
 def test_command_channel_dead_time_shifts_by_samples() -> None:
     dt = 1e-3
