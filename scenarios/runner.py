@@ -102,6 +102,7 @@ _MODULES = (
     "scenarios.micarosi_disturbance",
     "scenarios.step_transient",
     "scenarios.closed_loop_transient",
+    "scenarios.step_detection",
     "scenarios.friction",
     "scenarios.ukf_estimation",
     "scenarios.cables",
