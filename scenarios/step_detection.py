@@ -31,19 +31,28 @@ wrench.  The floor's residuals, read the same way (with the map of their pose, t
 every :data:`MAP_EVERY` cycles), give the wrenches a detector would see without any
 step; a threshold above the largest of them raises no false alarm over the window.
 
-**Findings** (``cdpr scenario run micarosi_step_detection --json``, 19 s here; floor over
+**Findings** (``cdpr scenario run micarosi_step_detection --json``, 20 s here; floor over
 one lap of the circle from 5 s, steps at 8 s):
 
 * where every drum slides (6--7 s, for one), the predictor is exact to the encoder's
   rounding: 0.29 counts RMS, the 1/sqrt(12) of a uniform rounding error;
 * near the drums' reversals the stiction it does not know leaves up to 14 counts 2 ms
   ahead (3.2 counts RMS over the lap; 7 / 23 / 33 counts at 1 / 3 / 4 ms);
-* 2 ms after the onset the estimate is 113 N along the push (error 25 N) and 60 N along
-  the payload (error 20 N), while the floor's worst is 54 N: a fixed threshold separates
-  both, the payload only by a factor 1.16; 3 ms after the onset by 6.7 and 3.0;
+* 2 ms after the onset the estimate is 114 N along the push (error 25 N) and 60 N along
+  the payload (error 20 N), while the floor's worst is 48 N: a fixed threshold separates
+  both, the payload only by a factor 1.30; 3 ms after the onset by 6.1 and 2.7;
 * the estimates' errors (15--27 N at 2 and 3 ms, mostly across the step) are the
   stiction too: the real drums that stick answer the step otherwise than the
   predictor's, which slide;
+* the full estimate also reports a torque the steps do not have (3.7 N m for the push,
+  2.2 N m for the payload at 2 ms; the floor's up to 6.4 N m): the force and torque
+  columns of ``S_j`` overlap (smallest principal angle 47 deg), so the force's error
+  leaks into the torque.  Told to the stack, such a torque turns the platform (an
+  experiment outside this module: the push's full 2 ms estimate held and told, plus a
+  transient planned on it, let through 0.73 deg, more than telling nothing).  Read
+  force-only (the torque taken as zero, ``force_estimates``) the push is 108 N along
+  (error 17 N) and the payload 54 N (error 21 N) over a floor of 38 N; the same
+  experiment with the push's force-only estimate let through 0.063 deg;
 * so the black-box predictor's floor was its model's, not the encoders': a drum-cable
   model with the identified friction sees the steps in time.  A real detector still has
   to estimate the state this predictor is handed (pose, speed, tensions), and near the
@@ -54,7 +63,11 @@ floor over the window and the eight drums, counts), ``floor_force_max_{j}ms_N`` 
 largest force ``|w_hat[:3]|`` estimated from the floor), and per step (``push``, ``payload``
 as in :data:`scenarios.step_transient.STEPS`): ``<name>_along_{j}ms_N`` (the estimated
 force along the step's force), ``<name>_error_{j}ms_N`` (``|w_hat[:3] - w[:3]|``) and
-``<name>_margin_{j}ms`` (``|w_hat[:3]|`` over ``floor_force_max``).  ``passed``: 2 ms after
+``<name>_margin_{j}ms`` (``|w_hat[:3]|`` over ``floor_force_max``), ``<name>_torque_{j}ms_Nm``
+(``|w_hat[3:]|``; the steps have none) and ``<name>_overlap_{j}ms_deg``
+(:meth:`StepDetection.overlap_deg`); ``floor_torque_max_{j}ms_Nm``; the force-only
+reading's ``floor_force_only_max_{j}ms_N`` and ``<name>_force_only_{along,error,margin}_*``.
+``passed``: 2 ms after
 the onset (:data:`scenarios.step_transient.KNOWN_AFTER_S`) both steps' margins exceed 1
 and their estimates lie within half the step of it (a detector with a fixed threshold
 would find them and know them to 50 %).
@@ -70,6 +83,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.linalg import subspace_angles
 
 from cdpr.config import RobotConfig
 from cdpr.signals import Command
@@ -83,8 +97,9 @@ from scenarios.step_transient import KNOWN_AFTER_S, STEPS
 
 #: One lap of the circle (4.33), s: the floor's default window.
 LAP_S = 2.0 * math.pi / OMEGA
-#: Cycles between the wrench maps ``S_j`` the floor's residuals are read with (0.1 s).
-MAP_EVERY = 100
+#: Cycles between the wrench maps ``S_j`` the floor's residuals are read with (10 ms; every 100
+#: left maps 0.1 s stale near the drums' reversals, where the response changes fastest).
+MAP_EVERY = 10
 #: Size of the unit steps of the sensitivity's forward differences, N and N m.
 UNIT_WRENCH = 10.0
 
@@ -103,6 +118,11 @@ class StepDetection:
     residuals : per step, (H, m) counts: measured minus predicted after the onset
     estimates : per step, (H, 6) N, N m: ``S_j^+ r_j``
     wrenches : per step, the true (6,) wrench
+    maps : per step, (H, m, 6): ``S_j`` at the onset, with the step's commands
+    floor_force_wrench, force_estimates : as ``floor_wrench`` and ``estimates``, read
+        force-only: ``S_j[:, :3]^+`` with the torque taken as zero (its last three are 0)
+
+    The methods take ``force_only=True`` for the force-only reading.
     """
 
     times: FloatArray
@@ -111,25 +131,56 @@ class StepDetection:
     residuals: dict[str, FloatArray]
     estimates: dict[str, FloatArray]
     wrenches: dict[str, FloatArray]
+    maps: dict[str, FloatArray]
+    floor_force_wrench: FloatArray
+    force_estimates: dict[str, FloatArray]
 
-    def floor_force_max(self) -> FloatArray:
+    def _estimate(self, name: str, force_only: bool) -> FloatArray:
+        return (self.force_estimates if force_only else self.estimates)[name]
+
+    def floor_force_max(self, force_only: bool = False) -> FloatArray:
         """(H,) N: the largest force ``|w_hat[:3]|`` the floor gives at each horizon."""
-        return np.asarray(np.linalg.norm(self.floor_wrench[:, :, :3], axis=2).max(axis=0))
+        fw = self.floor_force_wrench if force_only else self.floor_wrench
+        return np.asarray(np.linalg.norm(fw[:, :, :3], axis=2).max(axis=0))
 
-    def margin(self, name: str) -> FloatArray:
+    def margin(self, name: str, force_only: bool = False) -> FloatArray:
         """(H,): the step's estimated force over the floor's largest, per horizon (inf
         where the floor gives none)."""
+        est = np.linalg.norm(self._estimate(name, force_only)[:, :3], axis=1)
         with np.errstate(divide="ignore"):
-            return np.asarray(np.linalg.norm(self.estimates[name][:, :3], axis=1) / self.floor_force_max())
+            return np.asarray(est / self.floor_force_max(force_only))
 
-    def along(self, name: str) -> FloatArray:
+    def along(self, name: str, force_only: bool = False) -> FloatArray:
         """(H,) N: the estimated force along the step's force."""
         f = self.wrenches[name][:3]
-        return np.asarray(self.estimates[name][:, :3] @ (f / np.linalg.norm(f)))
+        return np.asarray(self._estimate(name, force_only)[:, :3] @ (f / np.linalg.norm(f)))
 
-    def error(self, name: str) -> FloatArray:
+    def error(self, name: str, force_only: bool = False) -> FloatArray:
         """(H,) N: ``|w_hat[:3] - w[:3]|`` per horizon."""
-        return np.asarray(np.linalg.norm(self.estimates[name][:, :3] - self.wrenches[name][:3], axis=1))
+        est = self._estimate(name, force_only)[:, :3]
+        return np.asarray(np.linalg.norm(est - self.wrenches[name][:3], axis=1))
+
+    def floor_torque_max(self) -> FloatArray:
+        """(H,) N m: the largest torque ``|w_hat[3:]|`` the floor gives at each horizon."""
+        return np.asarray(np.linalg.norm(self.floor_wrench[:, :, 3:], axis=2).max(axis=0))
+
+    def singular_values(self, name: str) -> tuple[FloatArray, FloatArray]:
+        """(H, 3), (H, 3): the singular values of the force and of the torque columns of
+        ``S_j`` at the step's onset, counts per N and per N m: how strongly the encoders
+        see each."""
+        S = self.maps[name]
+        sv = [
+            np.asarray(np.linalg.svd(S[:, :, c], compute_uv=False), dtype=float)
+            for c in (slice(0, 3), slice(3, 6))
+        ]
+        return sv[0], sv[1]
+
+    def overlap_deg(self, name: str) -> FloatArray:
+        """(H,) deg: the smallest principal angle between the force and the torque columns
+        of ``S_j`` at the onset (90: the encoders tell a force from a torque; small: a
+        joint estimate trades the one's error into the other)."""
+        S = self.maps[name]
+        return np.array([np.degrees(subspace_angles(Sj[:, :3], Sj[:, 3:]).min()) for Sj in S])
 
 
 def _counts(angles: FloatArray, per_count: float) -> FloatArray:
@@ -155,17 +206,26 @@ def _predict(snapshot: Drive, commands: list[Command], wrench: FloatArray, per_c
     return out
 
 
-def _inverse_maps(snapshot: Drive, commands: list[Command], base: FloatArray, per_count: float) -> FloatArray:
-    """(H, 6, m): the pseudo-inverses of the predictor's response ``S_j`` (m, 6), counts per
-    N (N m), to a wrench step at ``snapshot``, fed ``commands``; ``base`` (H, m) is its
-    prediction without a step."""
+def _maps(snapshot: Drive, commands: list[Command], base: FloatArray, per_count: float) -> FloatArray:
+    """(H, m, 6): the predictor's response ``S_j``, counts per N (N m), to a wrench step at
+    ``snapshot``, fed ``commands``; ``base`` (H, m) is its prediction without a step."""
     H, m = base.shape
     S = np.empty((H, m, 6))
     for c in range(6):
         unit = np.zeros(6)
         unit[c] = UNIT_WRENCH
         S[:, :, c] = (_predict(snapshot, commands, unit, per_count) - base) / UNIT_WRENCH
-    return np.stack([np.linalg.pinv(S[j]) for j in range(H)])
+    return S
+
+
+def _inverses(S: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The least-squares readers of the residuals through the maps ``S`` (H, m, 6): the
+    full one (H, 6, m), ``S_j^+``, and the force-only one (H, 6, m), ``[S_j[:, :3]^+; 0]``
+    (the torque taken as zero)."""
+    full = np.asarray(np.linalg.pinv(S), dtype=float)
+    force = np.zeros_like(full)
+    force[:, :3] = np.linalg.pinv(S[:, :, :3])
+    return full, force
 
 
 def step_detection(
@@ -218,8 +278,8 @@ def step_detection(
     readings: dict[int, FloatArray] = {}
     commands: dict[int, Command] = {}
     floor = np.empty((n, H, m))
-    floor_wrench = np.empty((n, H, 6))
-    pinv = np.empty((H, 6, m))
+    floor_wrench, floor_force_wrench = np.empty((n, H, 6)), np.empty((n, H, 6))
+    pinv = force_pinv = np.empty((H, 6, m))
     at_onset: tuple[Drive, Stack] | None = None
     if progress is not None:
         progress(f"the circle, predicting {H} ms ahead from {first * dt:g} s to {(first + n + H) * dt:g} s")
@@ -239,12 +299,15 @@ def step_detection(
             predicted = _predict(snap, cmds, zero, per_count)
             floor[s - first] = seen - predicted
             if (s - first) % MAP_EVERY == 0:  # the map at this pose, for the block from here
-                pinv = _inverse_maps(snap, cmds, predicted, per_count)
+                pinv, force_pinv = _inverses(_maps(snap, cmds, predicted, per_count))
             floor_wrench[s - first] = np.einsum("hcm,hm->hc", pinv, floor[s - first])
+            floor_force_wrench[s - first] = np.einsum("hcm,hm->hc", force_pinv, floor[s - first])
             del readings[s], commands[s]
     assert at_onset is not None and not pending
     residuals: dict[str, FloatArray] = {}
     estimates: dict[str, FloatArray] = {}
+    force_estimates: dict[str, FloatArray] = {}
+    maps: dict[str, FloatArray] = {}
     for name, w in wrenches.items():
         d, st = copy.deepcopy(at_onset)
         cmds, seen = [], np.empty((H, m))
@@ -259,10 +322,13 @@ def step_detection(
                 d.write(cmds[-1])
         base = _predict(at_onset[0], cmds, zero, per_count)
         residuals[name] = seen - base
-        pinv = _inverse_maps(at_onset[0], cmds, base, per_count)  # with this step's commands
+        maps[name] = _maps(at_onset[0], cmds, base, per_count)  # with this step's commands
+        pinv, force_pinv = _inverses(maps[name])
         estimates[name] = np.einsum("hcm,hm->hc", pinv, residuals[name])
+        force_estimates[name] = np.einsum("hcm,hm->hc", force_pinv, residuals[name])
     times = np.asarray((first + np.arange(n)) * dt, dtype=float)
-    return StepDetection(times, floor, floor_wrench, residuals, estimates, wrenches)
+    return StepDetection(times, floor, floor_wrench, residuals, estimates, wrenches, maps, floor_force_wrench,
+                         force_estimates)  # fmt: skip
 
 
 @register(
@@ -285,10 +351,17 @@ def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioR
         metrics[f"floor_counts_rms_{ms}"] = float(np.sqrt(np.mean(r.floor[:, j] ** 2)))
         metrics[f"floor_counts_max_{ms}"] = float(np.abs(r.floor[:, j]).max())
         metrics[f"floor_force_max_{ms}_N"] = float(floor_max[j])
+        metrics[f"floor_torque_max_{ms}_Nm"] = float(r.floor_torque_max()[j])
+        metrics[f"floor_force_only_max_{ms}_N"] = float(r.floor_force_max(force_only=True)[j])
         for name in r.wrenches:
             metrics[f"{name}_along_{ms}_N"] = float(r.along(name)[j])
             metrics[f"{name}_error_{ms}_N"] = float(r.error(name)[j])
             metrics[f"{name}_margin_{ms}"] = float(r.margin(name)[j])
+            metrics[f"{name}_torque_{ms}_Nm"] = float(np.linalg.norm(r.estimates[name][j, 3:]))
+            metrics[f"{name}_force_only_along_{ms}_N"] = float(r.along(name, force_only=True)[j])
+            metrics[f"{name}_force_only_error_{ms}_N"] = float(r.error(name, force_only=True)[j])
+            metrics[f"{name}_force_only_margin_{ms}"] = float(r.margin(name, force_only=True)[j])
+            metrics[f"{name}_overlap_{ms}_deg"] = float(r.overlap_deg(name)[j])
     j = int(round(KNOWN_AFTER_S / dt)) - 1
     passed = all(
         r.margin(name)[j] > 1.0 and r.error(name)[j] <= 0.5 * float(np.linalg.norm(w[:3]))

@@ -41,14 +41,32 @@ def test_the_steps_are_estimated_from_the_residuals_2_ms_after_the_onset(sliding
         assert r[0] < 10 < r[1] < r[2]  # counts: the step reaches the drums through the cables
         along, error = sliding.along(name), sliding.error(name)
         assert 0.9 * force < along[1] < 1.3 * force and error[1] < 0.5 * force  # the scenario's criterion
-        assert abs(along[2] - force) < 0.1 * force  # 3 ms: within 10 % along the step
+        assert abs(along[2] - force) < 0.15 * force  # 3 ms: within 15 % along the step
         assert sliding.margin(name)[1] > 10  # far above the sliding floor
+        # read force-only (the torque taken as zero, as it is): no torque to tell the
+        # stack, and 3 ms after the onset within 10 % along the step, nearer than the full
+        only = sliding.force_estimates[name]
+        assert np.all(only[:, 3:] == 0.0)
+        assert abs(sliding.along(name, force_only=True)[2] - force) < 0.1 * force
+        assert sliding.error(name, force_only=True)[2] < error[2]
+        assert sliding.margin(name, force_only=True)[1] > 10
     # a step the other way is estimated the other way, as large
     opposite = step_detection(
         ROBOT, {"pull": [100.0, 0, 0, 0, 0, 0]}, floor_from=6.0, window=0.01, horizon=0.003
     )
     assert opposite.along("pull")[2] == pytest.approx(sliding.along("push")[2], rel=0.1)
     assert opposite.estimates["pull"][2, 0] > 0 > sliding.estimates["push"][2, 0]
+
+
+def test_the_encoders_see_a_torque_through_the_force_columns_too(sliding: StepDetection) -> None:
+    """The full estimate's torque, which the steps do not have, is its force/torque overlap:
+    the columns of ``S_j`` are not orthogonal, so the force's error leaks into it."""
+    for name in STEPS:
+        force_sv, torque_sv = sliding.singular_values(name)
+        assert np.all(np.diff(force_sv[:, 0]) > 0)  # the step shows more with every sample
+        overlap = sliding.overlap_deg(name)
+        assert np.all((20.0 < overlap) & (overlap < 80.0))
+        assert np.linalg.norm(sliding.estimates[name][1, 3:]) > 1.0  # N m, of none
 
 
 def test_near_the_drums_reversals_stiction_raises_the_floor() -> None:
