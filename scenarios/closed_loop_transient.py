@@ -118,10 +118,13 @@ class _Loop:
 
     def __init__(
         self, robot: RobotConfig, wrench: FloatArray, known_after: float, onset: float, check: float,
-        seed: int,
+        seed: int, told: FloatArray | None = None,
     ) -> None:  # fmt: skip
+        """The plant feels ``wrench`` from the onset's sample; the stack is told ``told``
+        (``wrench`` when None) from the first cycle that knows the step."""
         dt = robot.sample_times.control
         self.dt, self.wrench = dt, wrench
+        self.told = wrench if told is None else told
         ev = {"events": [{"start": onset, "end": onset + check + 1.0, "wrench": wrench.tolist()}]}
         sim = robot.replace(effects={**robot.effects, **EFFECTS, "external_wrench": ev})
         stack = Stack(controller_robot(robot), gains(dt))
@@ -143,7 +146,7 @@ class _Loop:
         f_min, f_max = math.inf, -math.inf
         for j in range(n):
             k = self.k0 + j
-            o = stack.update(drive.read(), circle(k * self.dt), self.wrench)
+            o = stack.update(drive.read(), circle(k * self.dt), self.told)
             tau = np.asarray(o.command.setpoints, dtype=float)
             if u is not None and j < u.shape[0]:
                 tau = tau + u[j]
@@ -189,9 +192,18 @@ def closed_loop_transient(
     seed: int = 0,
     workers: int = 1,
     progress: Callable[[int, float], None] | None = None,
+    estimate: list[float] | None = None,
 ) -> ClosedLoopTransient:
     """The torque transient that, added to the stack's torques, holds off a step of
     ``wrench`` (6,) N, N m best; see the module docstring for the loop and the method.
+
+    ``estimate`` (6,) N, N m: what the controller believes the step to be (a detector's
+    estimate, e.g. :func:`scenarios.step_detection.step_detection`'s).  When given, the
+    stack is told ``estimate`` instead of ``wrench``, and the transient is planned on a
+    loop whose plant feels ``estimate`` (the controller's belief; its friction and state
+    are still the true ones), then measured on the loop whose plant feels ``wrench``:
+    ``orient_deg``, ``told_orient_deg``, ``max_pos_error_m`` and the tensions are the
+    true loop's, ``window_orient_deg`` and ``history`` the belief's.
 
     ``known_after`` (s, a multiple of the control period, >= 0): from the onset's sample
     to the first cycle told the step; ``horizon`` (s): the transient's length;
@@ -206,6 +218,7 @@ def closed_loop_transient(
     """
     dt = robot.sample_times.control
     w = check_vector("wrench", wrench, 6)
+    w_hat = None if estimate is None else check_vector("estimate", estimate, 6)
     periods("known_after", known_after, dt)
     for name, val, least in (("horizon", horizon, dt), ("window", window, horizon), ("check", check, window),
                              ("onset", onset, 5.0)):  # fmt: skip
@@ -220,30 +233,38 @@ def closed_loop_transient(
         raise ValueError(f"workers: must be >= 1, got {workers}")
     if not (math.isfinite(damping) and damping > 0):
         raise ValueError(f"damping: must be finite and > 0 (it keeps each step regular), got {damping}")
-    loop = _Loop(robot, w, known_after, onset, check, seed)
+    loop = _Loop(robot, w, known_after, onset, check, seed, told=w_hat)
+    belief = loop if w_hat is None else _Loop(robot, w_hat, known_after, onset, check, seed)
     m, H, nw = robot.m, int(round(horizon / dt)), int(round(window / dt))
     # spawned, not forked: the caller may have threads (a test runner, a service)
     pool = (
-        multiprocessing.get_context("spawn").Pool(workers, _init_worker, (pickle.dumps(loop),))
+        multiprocessing.get_context("spawn").Pool(workers, _init_worker, (pickle.dumps(belief),))
         if workers > 1
         else None
     )
     try:
-        return _optimise(loop, robot, m, H, nw, iterations, damping, difference_step, max_torque_step, check,
-                         pool, progress)  # fmt: skip
+        u, best, history = _optimise(belief, robot, m, H, nw, iterations, damping, difference_step,
+                                     max_torque_step, pool, progress)  # fmt: skip
     finally:
         if pool is not None:
             pool.terminate()
             pool.join()
+    n_check = int(round(check / dt))
+    told, final = loop.run(None, n_check), loop.run(u, n_check)
+    return ClosedLoopTransient(
+        torques=u, orient_deg=final.peak_deg, told_orient_deg=told.peak_deg, window_orient_deg=best,
+        max_pos_error_m=float(np.linalg.norm(final.pos, axis=1).max()),
+        min_tension_N=final.f_min, max_tension_N=final.f_max, history=history,
+    )  # fmt: skip
 
 
 def _optimise(
     loop: _Loop, robot: RobotConfig, m: int, H: int, nw: int, iterations: int, damping: float,
-    difference_step: float, max_torque_step: float, check: float,
+    difference_step: float, max_torque_step: float,
     pool: multiprocessing.pool.Pool | None, progress: Callable[[int, float], None] | None,
-) -> ClosedLoopTransient:  # fmt: skip
-    """The Gauss-Newton iteration of :func:`closed_loop_transient` on ``loop``."""
-    dt = robot.sample_times.control
+) -> tuple[FloatArray, float, list[float]]:  # fmt: skip
+    """The Gauss-Newton iteration of :func:`closed_loop_transient` on ``loop``: the
+    transient (H, m) N m, its peak over the window (deg) and the accepted peaks."""
     f_lo, f_hi = robot.tension.min - 1e-6, robot.tension.max + 1e-6
     u = np.zeros((H, m))
     cur = loop.run(u, nw)
@@ -277,13 +298,7 @@ def _optimise(
             progress(it, best)
         if not accepted:
             break
-    n_check = int(round(check / dt))
-    told, final = loop.run(None, n_check), loop.run(u, n_check)
-    return ClosedLoopTransient(
-        torques=u, orient_deg=final.peak_deg, told_orient_deg=told.peak_deg, window_orient_deg=best,
-        max_pos_error_m=float(np.linalg.norm(final.pos, axis=1).max()),
-        min_tension_N=final.f_min, max_tension_N=final.f_max, history=history,
-    )  # fmt: skip
+    return u, best, history
 
 
 @register(

@@ -36,10 +36,33 @@ def test_worker_processes_give_the_same_plan_to_the_bit():
     assert two.history == one.history and two.orient_deg == one.orient_deg
 
 
+def test_a_wrong_estimate_is_planned_on_the_belief_and_measured_on_the_true_plant():
+    """The stack is told a detector's estimate; the transient is planned on the loop whose
+    plant feels the estimate, and what the result reports comes from the true loop."""
+    push = np.asarray(STEPS["push"], dtype=float)
+    guess = 0.6 * push
+    r = closed_loop_transient(ROBOT, STEPS["push"], iterations=1, estimate=guess.tolist(), **SHORT)
+    belief = _Loop(ROBOT, guess, KNOWN_AFTER_S, 8.0, 0.03, 0)
+    true = _Loop(ROBOT, push, KNOWN_AFTER_S, 8.0, 0.03, 0, told=guess)
+    assert belief.run(r.torques, 12).peak_deg == r.window_orient_deg  # planned on the belief
+    n = 30
+    assert true.run(r.torques, n).peak_deg == r.orient_deg  # measured on the truth
+    assert true.run(None, n).peak_deg == r.told_orient_deg
+    # a push told as 60 % of itself lets more through than the exact one told
+    exact = _Loop(ROBOT, push, KNOWN_AFTER_S, 8.0, 0.03, 0).run(None, n).peak_deg
+    assert r.told_orient_deg > exact
+    # an estimate equal to the wrench is the same plan as none, to the bit
+    same = closed_loop_transient(ROBOT, STEPS["payload"], iterations=1, estimate=STEPS["payload"], **SHORT)
+    none = closed_loop_transient(ROBOT, STEPS["payload"], iterations=1, **SHORT)
+    np.testing.assert_array_equal(same.torques, none.torques)
+    assert (same.orient_deg, same.told_orient_deg) == (none.orient_deg, none.told_orient_deg)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
         ({"wrench": [1.0, 2.0]}, "wrench"),
+        ({"estimate": [1.0, float("nan"), 0, 0, 0, 0]}, "estimate"),
         ({"known_after": 0.0015}, "known_after"),
         ({"horizon": 0.0}, "horizon"),
         ({"window": 0.002}, "window"),
