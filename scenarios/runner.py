@@ -103,6 +103,7 @@ _MODULES = (
     "scenarios.step_transient",
     "scenarios.closed_loop_transient",
     "scenarios.step_detection",
+    "scenarios.detected_transient",
     "scenarios.friction",
     "scenarios.ukf_estimation",
     "scenarios.cables",
