@@ -20,42 +20,71 @@ lets the push through by 0.24 deg and the payload by 0.22 deg (``_Loop`` told ze
 told the true wrench 2 ms late, 0.078 and 0.084 deg; plus the transient, 0.0076 and
 0.0093 deg (``cdpr scenario run micarosi_closed_loop_transient``).
 
-**Findings** (``cdpr scenario run micarosi_detected_transient --json``, 60 s here with
+**The refining detector** (:func:`refined_telling`).  Held, the 2 ms estimate's 17--24 N
+error stays.  Instead, every cycle from then on the detector takes a Gauss-Newton step on
+the force that best explains *all* the readings since the onset (the exact-state
+predictor fed the commands actually sent, linearised about the last estimate) and the
+stack is told the new estimate.  The linearisation point matters: about zero, as
+:mod:`scenarios.step_detection` reads the first samples, the stack's own reaction to the
+estimates (tensions for a push that the no-step hypothesis does not have) moves the drums
+far from the no-step run, and the estimate fell from 100 N at 3 ms to 58 N at 4 ms
+(measured).  The transient follows the estimate through :class:`BasisTransient`: plans
+made beforehand for one force per axis (:data:`BASIS_FORCES`), scaled by each cycle's
+estimate.
+
+**Findings** (``cdpr scenario run micarosi_detected_transient --json``, 95 s here with
 two worker processes; peak over 1 s from the onset at 8 s):
 
-=========  ==========  ============  ==========  ===========
-step       reading     force error   told        plus plan
-=========  ==========  ============  ==========  ===========
-push       full        25 N, 3.7 Nm  0.717 deg   0.733 deg
-push       force       17 N          0.112 deg   0.086 deg
-payload    full        20 N, 2.2 Nm  0.345 deg   0.361 deg
-payload    force       21 N          0.102 deg   0.102 deg
-=========  ==========  ============  ==========  ===========
+=========  ===============  ==============  ==========  ===========
+step       estimate         force error     told        plus plan
+=========  ===============  ==============  ==========  ===========
+push       2 ms, full       25 N, 3.7 N m   0.717 deg   0.733 deg
+push       2 ms, force      17 N            0.112 deg   0.086 deg
+push       refined          3.7 / 1.2 N     0.078 deg   0.022 deg
+payload    2 ms, full       20 N, 2.2 N m   0.345 deg   0.361 deg
+payload    2 ms, force      21 N            0.102 deg   0.102 deg
+payload    refined          14 / 8.9 N      0.089 deg   0.043 deg
+=========  ===============  ==============  ==========  ===========
+
+(refined: the error 3 / 5 ms after the onset, 0.2--1.2 N from 10 ms; "plus plan" for
+the 2 ms estimates is a plan made on the estimate, for the refined one the basis.)
 
 * the full reading's torque, which the steps do not have, makes it worse than telling
   the stack nothing (0.24 and 0.22 deg): told 3.7 N m, the stack turns the platform;
 * the force reading told is nearly as good as the true wrench told (0.112 and 0.102
-  against 0.078 and 0.084 deg): a 17--21 N error in a 50--100 N step costs little to a
-  controller that is told;
-* the transient does not survive the estimate's error: planned on the belief it holds
-  the belief within 0.010 / 0.014 deg, but on the true plant it gains 0.026 deg for the
-  push and nothing for the payload.  The 0.01 deg needs the transient planned on a
-  wrench known to a few newtons, so an estimate refined in the cycles after the onset
-  and a transient re-planned with it (a model-predictive controller), not a plan made
-  once on the 2 ms estimate.
+  against 0.078 and 0.084 deg), but a transient planned on it does not survive its
+  error: it holds the belief within 0.010 / 0.014 deg, the true plant at 0.086 / 0.102;
+* refined every cycle the estimate is within 4 N of the push 3 ms after the onset and
+  the told figures equal the truth's (0.078 / 0.089 deg); with the basis the steps stay
+  within 0.022 / 0.043 deg, against 0.0076 / 0.0093 for the basis told the true wrench.
+  What is left is the first milliseconds' estimate, fed through the basis: its
+  cross-axis errors (12--17 N along y at 2 ms) call up the y plan for a force that is
+  not there; with no y plan the same chain held 0.013 / 0.029 deg, and dropping
+  components under 20 N 0.021 / 0.028 deg (both measured, not in this module).  A basis
+  weighted by the estimate's confidence, or an estimator of the state as well (this one
+  is handed it), is the next step;
+* superposition holds only roughly (see :class:`BasisTransient`), and the basis is
+  planned at this pose: a real-time controller needs it per pose (or a model-predictive
+  controller on the drum and cable model).
 
-Metrics per step (``push``, ``payload``) and reading (``full``, ``force``):
+Metrics per step (``push``, ``payload``) and 2 ms reading (``full``, ``force``):
 ``<step>_<reading>_orient_deg`` (peak roll/pitch/yaw error over 1 s, the plan on the
 true plant), ``..._told_orient_deg`` (the estimate told, no transient),
 ``..._window_orient_deg`` (the plan's peak on the belief), ``..._max_pos_error_m``,
 ``..._min_tension_N`` / ``..._max_tension_N`` (true loop, with the plan),
 ``..._force_error_N`` (``|w_hat[:3] - w[:3]|``), ``..._torque_Nm`` (``|w_hat[3:]|``; the
-steps have none).  ``passed``: with the force reading both steps stay within the
-0.01 deg of ``micarosi_disturbance``, tensions inside the limits.
+steps have none); of the refining detector: ``<step>_refined_told_orient_deg``,
+``<step>_refined_orient_deg`` (with the basis), ``<step>_exact_basis_orient_deg`` (the
+basis on the true wrench), ``<step>_refined_force_error_{2,3,5,10,20}ms_N`` and the
+tensions; ``basis_{x,y,z}_max_torque_Nm``.  ``passed``: with the refining detector and
+the basis both steps stay within the 0.01 deg of ``micarosi_disturbance``, tensions
+inside the limits.
 """
 
 from __future__ import annotations
 
+import copy
+import math
 import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -66,10 +95,15 @@ import numpy as np
 
 from cdpr.arguments import check_vector
 from cdpr.config import RobotConfig
+from cdpr.signals import AxisMode, Command
 from cdpr.types import FloatArray
+from controllers.stack import Stack
+from drivers.base import Drive
+from drivers.factory import make_drive, simulated_plant
 from scenarios.closed_loop_transient import ClosedLoopTransient, closed_loop_transient, default_workers
+from scenarios.micarosi_disturbance import EFFECTS, _angle_deg, circle, controller_robot, gains
 from scenarios.runner import ScenarioResult, register
-from scenarios.step_detection import step_detection
+from scenarios.step_detection import UNIT_WRENCH, _counts, _predict, step_detection
 from scenarios.step_transient import KNOWN_AFTER_S, STEPS, periods
 
 Reading = Literal["full", "force"]
@@ -134,15 +168,195 @@ def detected_transient(
     return DetectedTransient(w, est, reading, r)
 
 
+@dataclass(frozen=True)
+class RefinedTelling:
+    """Result of :func:`refined_telling`.
+
+    Attributes
+    ----------
+    wrench : (6,) N, N m, the true step
+    estimates : (n, 6) N, N m, the estimate told at each cycle from the first that knows
+        the step (torque zero; the last held after ``refine_for``)
+    orient_deg : peak rotation (deg) over ``check`` s from that cycle
+    exact_orient_deg : the same with the stack told the true wrench from that cycle
+    min_tension_N, max_tension_N : true cable tensions over ``check`` s
+    """
+
+    wrench: FloatArray
+    estimates: FloatArray
+    orient_deg: float
+    exact_orient_deg: float
+    min_tension_N: float
+    max_tension_N: float
+
+    def force_error_N(self) -> FloatArray:
+        """(n,) N: ``|w_hat[:3] - w[:3]|`` of each told estimate."""
+        return np.asarray(np.linalg.norm(self.estimates[:, :3] - self.wrench[:3], axis=1))
+
+
+#: Gauss-Newton steps per cycle of the refining detector.
+GN_STEPS = 1
+
+
+def _gauss_newton(
+    snapshot: Drive, commands: list[Command], seen: FloatArray, start: FloatArray, per_count: float,
+    steps: int,
+) -> FloatArray:  # fmt: skip
+    """The force-only wrench (6,) that best explains the readings ``seen`` (j, m) counts
+    since the onset (``snapshot``, the drive at the onset's sample, fed ``commands``):
+    ``steps`` Gauss-Newton steps from ``start``, each linearised about its iterate (the
+    predictor's response to a force is not linear: the drums' Coulomb friction turns with
+    their speed, and the stack's reaction to an estimate moves them far from the
+    no-step run)."""
+    est = start.copy()
+    for _ in range(steps):
+        base = _predict(snapshot, commands, est, per_count)
+        S = np.empty((base.size, 3))
+        for c in range(3):
+            probe = est.copy()
+            probe[c] += UNIT_WRENCH
+            S[:, c] = ((_predict(snapshot, commands, probe, per_count) - base) / UNIT_WRENCH).ravel()
+        est = est.copy()
+        est[:3] += np.linalg.lstsq(S, (seen - base).ravel(), rcond=None)[0]
+    return est
+
+
+def refined_telling(
+    robot: RobotConfig,
+    wrench: list[float],
+    known_after: float = KNOWN_AFTER_S,
+    refine_for: float = 0.02,
+    onset: float = 8.0,
+    check: float = 1.0,
+    seed: int = 0,
+    transient: Callable[[int, FloatArray], FloatArray] | None = None,
+) -> RefinedTelling:
+    """The stack told, every cycle, the detector's latest force-only estimate of the step
+    ``wrench`` (6,) N, N m that comes on at ``onset`` s: from ``known_after`` s after the
+    onset to ``known_after + refine_for`` s, the least-squares force from *all* residuals
+    since the onset (the exact-state predictor of :mod:`scenarios.step_detection`, fed
+    the commands the stack actually sent, its reaction to the estimates included), then
+    held; no transient.  Measured over ``check`` s on the true plant, beside the stack
+    told the true wrench from the same cycle."""
+    w = check_vector("wrench", wrench, 6)
+    dt = robot.sample_times.control
+    j0 = periods("known_after", known_after, dt)
+    if j0 < 1:
+        raise ValueError(f"known_after: a detector needs at least one sample after the onset ({dt} s), got 0")
+    j1 = j0 + periods("refine_for", refine_for, dt)
+    n = periods("check", check, dt)
+    if n < 1:
+        raise ValueError(f"check: must be at least one control period ({dt} s), got {check}")
+    if not (math.isfinite(onset) and onset >= 5.0):
+        raise ValueError(f"onset: must be after the initial convergence (5 s), got {onset}")
+    k0 = int(round(onset / dt))
+    ev = {"events": [{"start": onset, "end": onset + known_after + check + 1.0, "wrench": w.tolist()}]}
+    sim = robot.replace(effects={**robot.effects, **EFFECTS, "external_wrench": ev})
+    stack = Stack(controller_robot(robot), gains(dt))
+    stack.reset(circle(0.0).pose)
+    drive = make_drive(sim, "sim", seed=seed, pose=circle(0.0).pose, tensions=stack.home_tensions)
+    drive.start()
+    drive.activate()
+    for k in range(k0):  # the circle to the onset's sample (the step acts from it on)
+        drive.write(stack.update(drive.read(), circle(k * dt)).command)
+    cpr = simulated_plant(drive).params.sensors.counts_per_rev
+    per_count = 2.0 * math.pi / cpr if cpr > 0 else 0.0
+    at_onset = copy.deepcopy(drive), copy.deepcopy(stack)
+    told: list[FloatArray] = []
+    peaks: list[float] = []
+    bounds: list[tuple[float, float]] = []
+    for exact in (False, True):
+        d, st = copy.deepcopy(at_onset)
+        plant = simulated_plant(d)
+        cmds: list[Command] = []
+        seen: list[FloatArray] = []
+        est = np.zeros(6)
+        peak, f_min, f_max = 0.0, math.inf, -math.inf
+        for j in range(j0 + n):
+            meas = d.read()
+            if j >= 1:
+                seen.append(_counts(meas.motor_angles, per_count))
+            if j0 <= j <= j1:
+                if exact:
+                    est = w
+                else:
+                    est = _gauss_newton(at_onset[0], cmds, np.asarray(seen), est, per_count, GN_STEPS)
+                    told.append(est)
+            cmd = st.update(meas, circle((k0 + j) * dt), est if j >= j0 else None).command
+            if transient is not None and j >= j0:
+                tau = np.asarray(cmd.setpoints, dtype=float) + transient(j - j0, est)
+                cmd = Command.uniform(AxisMode.TORQUE, tau)
+            cmds.append(cmd)
+            d.write(cmd)
+            if j >= j0:
+                s = plant.state
+                peak = max(peak, float(_angle_deg(s.pose[3:].reshape(1, 3))[0]))
+                f_min, f_max = min(f_min, float(s.tension.min())), max(f_max, float(s.tension.max()))
+        peaks.append(peak)
+        bounds.append((f_min, f_max))
+    return RefinedTelling(w, np.asarray(told), peaks[0], peaks[1], *bounds[0])
+
+
+#: The basis of :class:`BasisTransient` the scenario plans: one force per axis (N, world
+#: frame), the push's and the payload's sizes along their axes; 50 N along y (100 N there
+#: slackens a cable within 20 ms of the onset, told or not, so no plan keeps the limits).
+BASIS_FORCES: dict[str, list[float]] = {
+    "x": [-100.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    "y": [0.0, -50.0, 0.0, 0.0, 0.0, 0.0],
+    "z": [0.0, 0.0, -50.0, 0.0, 0.0, 0.0],
+}
+
+
+@dataclass(frozen=True)
+class BasisTransient:
+    """A transient for any force, from plans made beforehand for one force per axis:
+    ``u_j(w_hat) = sum_i (w_hat_i / f_i) u_i[j]`` (m,) N m, ``u_i`` (H, m) the plan of
+    :func:`closed_loop_transient` for the force ``f_i`` along axis ``i`` at this pose.
+    Superposition is an approximation (the drums' friction is not linear): the x plan
+    for -100 N scaled to -80 / -120 / +100 N held those pushes, told exactly, within
+    0.0076 / 0.014 / 0.016 deg (0.061 / 0.092 / 0.075 deg told without it; measured).
+    Called each cycle with the latest estimate, the transient follows it as it refines."""
+
+    forces: FloatArray  # (3,) N, the planned force along x, y and z
+    torques: FloatArray  # (3, H, m) N m, their plans
+
+    @classmethod
+    def plan(
+        cls, robot: RobotConfig, forces: Mapping[str, list[float]] = BASIS_FORCES, seed: int = 0,
+        workers: int = 1, progress: Callable[[str, int, float], None] | None = None, **transient: Any,
+    ) -> BasisTransient:  # fmt: skip
+        """Plan the basis with :func:`closed_loop_transient` (``transient``: its settings)."""
+        ws = [check_vector(f"forces[{axis!r}]", forces[axis], 6) for axis in "xyz"]
+        for i, (axis, w) in enumerate(zip("xyz", ws, strict=True)):  # all checked before any plan
+            if w[i] == 0.0 or np.any(np.delete(w, i) != 0.0):
+                raise ValueError(f"forces[{axis!r}]: need a force along {axis} alone, got {w.tolist()}")
+        u = []
+        for axis, w in zip("xyz", ws, strict=True):
+            say = None if progress is None else (lambda it, peak, axis=axis: progress(axis, it, peak))
+            plan = closed_loop_transient(
+                robot, w.tolist(), seed=seed, workers=workers, progress=say, **transient
+            )
+            u.append(plan.torques)
+        f = np.array([w[i] for i, w in enumerate(ws)])
+        return cls(f, np.stack(u))
+
+    def __call__(self, j: int, estimate: FloatArray) -> FloatArray:
+        """(m,) N m: the transient's torques ``j`` cycles after its start for ``estimate`` (6,)."""
+        if j >= self.torques.shape[1]:
+            return np.zeros(self.torques.shape[2])
+        return np.asarray((estimate[:3] / self.forces) @ self.torques[:, j])
+
+
 @register(
     "micarosi_detected_transient",
     "micarosi_disturbance's steps estimated from the encoders 2 ms late, told, plus a planned transient",
     "micarosi",
 )
 def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioResult:
-    """Run :func:`detected_transient` for the push and the payload in both readings; see
-    the module docstring (minutes: four plans of :func:`closed_loop_transient`; progress
-    on stderr).  ``out`` is not used (no figure)."""
+    """Run :func:`detected_transient` for the push and the payload in both readings, plan
+    the basis and run :func:`refined_telling` with it; see the module docstring (minutes:
+    seven plans of :func:`closed_loop_transient`; progress on stderr).  ``out`` is not
+    used (no figure)."""
     metrics: dict[str, float] = {"known_after_s": KNOWN_AFTER_S}
     results: dict[tuple[str, str], DetectedTransient] = {}
     steps: Mapping[str, list[float]] = STEPS
@@ -165,12 +379,37 @@ def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioR
             metrics[f"{tag}_max_tension_N"] = r.max_tension_N
             metrics[f"{tag}_force_error_N"] = d.force_error_N
             metrics[f"{tag}_torque_Nm"] = float(np.linalg.norm(d.estimate[3:]))
+
+    def say_basis(axis: str, it: int, peak: float) -> None:
+        print(
+            f"  basis {axis}: iteration {it + 1}, {peak:.4f} deg in the window", file=sys.stderr, flush=True
+        )
+
+    basis = BasisTransient.plan(robot, seed=seed, workers=default_workers(), progress=say_basis)
+    for i, axis in enumerate("xyz"):
+        metrics[f"basis_{axis}_max_torque_Nm"] = float(np.abs(basis.torques[i]).max())
+    refined: dict[str, RefinedTelling] = {}
+    for name, wrench in steps.items():
+        print(f"  {name}: the refining detector, told and with the basis", file=sys.stderr, flush=True)
+        told = refined_telling(robot, wrench, seed=seed)
+        rt = refined[name] = refined_telling(robot, wrench, seed=seed, transient=basis)
+        metrics[f"{name}_refined_told_orient_deg"] = told.orient_deg
+        metrics[f"{name}_refined_orient_deg"] = rt.orient_deg
+        metrics[f"{name}_exact_basis_orient_deg"] = rt.exact_orient_deg
+        metrics[f"{name}_refined_min_tension_N"] = rt.min_tension_N
+        metrics[f"{name}_refined_max_tension_N"] = rt.max_tension_N
+        err = rt.force_error_N()
+        first = round(KNOWN_AFTER_S / robot.sample_times.control)
+        for ms in (2, 3, 5, 10, 20):
+            metrics[f"{name}_refined_force_error_{ms}ms_N"] = float(
+                err[round(ms * 1e-3 / robot.sample_times.control) - first]
+            )
     f_lo, f_hi = robot.tension.min - 1e-6, robot.tension.max + 1e-6
-    force = [d.transient for (_, reading), d in results.items() if reading == "force"]
-    passed = all(t.orient_deg <= 0.01 and t.min_tension_N >= f_lo and t.max_tension_N <= f_hi for t in force)
+    passed = all(t.orient_deg <= 0.01 and t.min_tension_N >= f_lo and t.max_tension_N <= f_hi
+                 for t in refined.values())  # fmt: skip
     return ScenarioResult(
         name="micarosi_detected_transient", robot=robot.name, seed=seed, metrics=metrics, figures=[],
         passed=passed,
-        notes="passes when, acting on the force-only estimate 2 ms after the onset, the stack plus a planned "
-        "transient holds both steps within 0.01 deg over 1 s, tensions inside the limits",
+        notes="passes when, acting on the refining detector's estimate from 2 ms after the onset, the stack "
+        "plus the basis transient holds both steps within 0.01 deg over 1 s, tensions inside the limits",
     )  # fmt: skip
