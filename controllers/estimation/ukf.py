@@ -563,7 +563,7 @@ def _ukf_update_imu(
     xn = xa + K @ nu
     Pn = P - K @ Pyy @ K.T
     Pn = 0.5 * (Pn + Pn.T)
-    nis = float(nu @ _cho_solve(L, nu.reshape((-1, 1)))[:, 0])
+    nis = float(nu @ _cho_solve(L, nu.reshape((-1, 1))).ravel())  # contiguous, for the BLAS dot
     return xn, Pn, nis
 
 
