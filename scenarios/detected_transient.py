@@ -32,7 +32,7 @@ far from the no-step run, and the estimate fell from 100 N at 3 ms to 58 N at 4 
 made beforehand for one force per axis (:data:`BASIS_FORCES`), scaled by each cycle's
 estimate.
 
-**Findings** (``cdpr scenario run micarosi_detected_transient --json``, 95 s here with
+**Findings** (``cdpr scenario run micarosi_detected_transient --json``, 95--150 s here with
 two worker processes; peak over 1 s from the onset at 8 s):
 
 =========  ===============  ==============  ==========  ===========
@@ -180,6 +180,8 @@ class RefinedTelling:
     orient_deg : peak rotation (deg) over ``check`` s from that cycle
     exact_orient_deg : the same with the stack told the true wrench from that cycle
     min_tension_N, max_tension_N : true cable tensions over ``check`` s
+    orient_trace_deg, exact_trace_deg : (n_check,) deg, the rotation at each cycle of the
+        two runs from that cycle
     """
 
     wrench: FloatArray
@@ -188,6 +190,8 @@ class RefinedTelling:
     exact_orient_deg: float
     min_tension_N: float
     max_tension_N: float
+    orient_trace_deg: FloatArray
+    exact_trace_deg: FloatArray
 
     def force_error_N(self) -> FloatArray:
         """(n,) N: ``|w_hat[:3] - w[:3]|`` of each told estimate."""
@@ -233,11 +237,13 @@ def refined_telling(
 ) -> RefinedTelling:
     """The stack told, every cycle, the detector's latest force-only estimate of the step
     ``wrench`` (6,) N, N m that comes on at ``onset`` s: from ``known_after`` s after the
-    onset to ``known_after + refine_for`` s, the least-squares force from *all* residuals
-    since the onset (the exact-state predictor of :mod:`scenarios.step_detection`, fed
-    the commands the stack actually sent, its reaction to the estimates included), then
-    held; no transient.  Measured over ``check`` s on the true plant, beside the stack
-    told the true wrench from the same cycle."""
+    onset to ``known_after + refine_for`` s, :data:`GN_STEPS` Gauss-Newton steps from the
+    last estimate on the force that best explains *all* readings since the onset (the
+    exact-state predictor of :mod:`scenarios.step_detection`, fed the commands actually
+    sent, the stack's reaction to the estimates included), then held.  ``transient(j,
+    estimate)`` (m,) N m, when given, is added to the stack's motor torques ``j`` cycles
+    after the first told one (a :class:`BasisTransient`, say).  Measured over ``check`` s
+    on the true plant, beside the same loop told the true wrench from the same cycle."""
     w = check_vector("wrench", wrench, 6)
     dt = robot.sample_times.control
     j0 = periods("known_after", known_after, dt)
@@ -263,7 +269,7 @@ def refined_telling(
     per_count = 2.0 * math.pi / cpr if cpr > 0 else 0.0
     at_onset = copy.deepcopy(drive), copy.deepcopy(stack)
     told: list[FloatArray] = []
-    peaks: list[float] = []
+    traces: list[FloatArray] = []
     bounds: list[tuple[float, float]] = []
     for exact in (False, True):
         d, st = copy.deepcopy(at_onset)
@@ -271,7 +277,7 @@ def refined_telling(
         cmds: list[Command] = []
         seen: list[FloatArray] = []
         est = np.zeros(6)
-        peak, f_min, f_max = 0.0, math.inf, -math.inf
+        trace, f_min, f_max = np.empty(n), math.inf, -math.inf
         for j in range(j0 + n):
             meas = d.read()
             if j >= 1:
@@ -290,11 +296,12 @@ def refined_telling(
             d.write(cmd)
             if j >= j0:
                 s = plant.state
-                peak = max(peak, float(_angle_deg(s.pose[3:].reshape(1, 3))[0]))
+                trace[j - j0] = float(_angle_deg(s.pose[3:].reshape(1, 3))[0])
                 f_min, f_max = min(f_min, float(s.tension.min())), max(f_max, float(s.tension.max()))
-        peaks.append(peak)
+        traces.append(trace)
         bounds.append((f_min, f_max))
-    return RefinedTelling(w, np.asarray(told), peaks[0], peaks[1], *bounds[0])
+    return RefinedTelling(w, np.asarray(told), float(traces[0].max()), float(traces[1].max()), *bounds[0],
+                          traces[0], traces[1])  # fmt: skip
 
 
 #: The basis of :class:`BasisTransient` the scenario plans: one force per axis (N, world
@@ -355,8 +362,8 @@ class BasisTransient:
 def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioResult:
     """Run :func:`detected_transient` for the push and the payload in both readings, plan
     the basis and run :func:`refined_telling` with it; see the module docstring (minutes:
-    seven plans of :func:`closed_loop_transient`; progress on stderr).  ``out`` is not
-    used (no figure)."""
+    seven plans of :func:`closed_loop_transient`; progress on stderr); with ``out``, the
+    figure ``micarosi_detected_transient.png`` of the refined estimates and rotations."""
     metrics: dict[str, float] = {"known_after_s": KNOWN_AFTER_S}
     results: dict[tuple[str, str], DetectedTransient] = {}
     steps: Mapping[str, list[float]] = STEPS
@@ -389,9 +396,10 @@ def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioR
     for i, axis in enumerate("xyz"):
         metrics[f"basis_{axis}_max_torque_Nm"] = float(np.abs(basis.torques[i]).max())
     refined: dict[str, RefinedTelling] = {}
+    told_runs: dict[str, RefinedTelling] = {}
     for name, wrench in steps.items():
         print(f"  {name}: the refining detector, told and with the basis", file=sys.stderr, flush=True)
-        told = refined_telling(robot, wrench, seed=seed)
+        told = told_runs[name] = refined_telling(robot, wrench, seed=seed)
         rt = refined[name] = refined_telling(robot, wrench, seed=seed, transient=basis)
         metrics[f"{name}_refined_told_orient_deg"] = told.orient_deg
         metrics[f"{name}_refined_orient_deg"] = rt.orient_deg
@@ -404,12 +412,49 @@ def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioR
             metrics[f"{name}_refined_force_error_{ms}ms_N"] = float(
                 err[round(ms * 1e-3 / robot.sample_times.control) - first]
             )
+    figures = [] if out is None else [str(_plot(refined, told_runs, robot.sample_times.control, Path(out)))]
     f_lo, f_hi = robot.tension.min - 1e-6, robot.tension.max + 1e-6
     passed = all(t.orient_deg <= 0.01 and t.min_tension_N >= f_lo and t.max_tension_N <= f_hi
                  for t in refined.values())  # fmt: skip
     return ScenarioResult(
-        name="micarosi_detected_transient", robot=robot.name, seed=seed, metrics=metrics, figures=[],
+        name="micarosi_detected_transient", robot=robot.name, seed=seed, metrics=metrics, figures=figures,
         passed=passed,
         notes="passes when, acting on the refining detector's estimate from 2 ms after the onset, the stack "
         "plus the basis transient holds both steps within 0.01 deg over 1 s, tensions inside the limits",
     )  # fmt: skip
+
+
+def _plot(refined: dict[str, RefinedTelling], told: dict[str, RefinedTelling], dt: float, out: Path) -> Path:
+    """The refining detector's estimate and the rotation it lets through, per step."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, len(refined), figsize=(5.2 * len(refined), 7.0), squeeze=False)
+    for c, (name, r) in enumerate(refined.items()):
+        a, b = axes[0, c], axes[1, c]
+        ms = (np.arange(r.estimates.shape[0]) + round(KNOWN_AFTER_S / dt)) * dt * 1e3
+        for i, axis in enumerate("xyz"):
+            a.plot(ms, r.estimates[:, i], "o-", ms=3, color=f"C{i}", label=f"estimate {axis}")
+            a.axhline(r.wrench[i], lw=0.8, ls="--", color=f"C{i}")
+        a.set_xlabel("time after the onset [ms]")
+        a.set_ylabel("force told to the stack [N]")
+        a.set_title(f"{name}: refining detector (dashed: the true step)", fontsize=9)
+        a.legend(fontsize=7)
+        n = min(300, r.orient_trace_deg.size)
+        t = (np.arange(n) + round(KNOWN_AFTER_S / dt) + 1) * dt * 1e3
+        b.plot(t, told[name].orient_trace_deg[:n], color="0.5", label="refined estimate told")
+        b.plot(t, r.orient_trace_deg[:n], color="C3", label="told, plus the basis transient")
+        b.plot(t, r.exact_trace_deg[:n], color="C2", ls=":", label="true wrench told, plus the basis")
+        b.axhline(0.01, lw=0.8, ls="--", color="k", label="0.01 deg")
+        b.set_xlabel("time after the onset [ms]")
+        b.set_ylabel("platform rotation [deg]")
+        b.legend(fontsize=7)
+    fig.suptitle("MiCaRoSi: micarosi_disturbance's steps found in the encoders and answered")
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "micarosi_detected_transient.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

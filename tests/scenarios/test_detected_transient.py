@@ -13,6 +13,7 @@ from scenarios.detected_transient import (
     BasisTransient,
     DetectedTransient,
     Reading,
+    _plot,
     detected_transient,
     refined_telling,
 )
@@ -58,10 +59,12 @@ def test_the_refining_detector_converges_on_the_step_through_the_stacks_reaction
     # told the true wrench from the same cycle: the loop of closed_loop_transient, to the bit
     exact = _Loop(ROBOT, w, KNOWN_AFTER_S, 8.0, 0.03, 0).run(None, 30).peak_deg
     assert r.exact_orient_deg == exact
+    assert r.orient_trace_deg.shape == r.exact_trace_deg.shape == (30,)
+    assert r.orient_deg == r.orient_trace_deg.max() and r.exact_orient_deg == r.exact_trace_deg.max()
     assert ROBOT.tension.min <= r.min_tension_N < r.max_tension_N <= ROBOT.tension.max
 
 
-def test_a_transient_policy_sees_the_cycle_and_the_estimate_and_a_zero_one_changes_nothing() -> None:
+def test_a_transient_policy_sees_the_cycle_and_the_estimate_and_a_zero_one_changes_nothing(tmp_path) -> None:
     seen: list[tuple[int, float]] = []
 
     def zero(j: int, estimate: np.ndarray) -> np.ndarray:
@@ -73,6 +76,8 @@ def test_a_transient_policy_sees_the_cycle_and_the_estimate_and_a_zero_one_chang
     policed = refined_telling(ROBOT, STEPS["push"], transient=zero, **kw)
     assert (policed.orient_deg, policed.exact_orient_deg) == (plain.orient_deg, plain.exact_orient_deg)
     np.testing.assert_array_equal(policed.estimates, plain.estimates)
+    path = _plot({"push": policed}, {"push": plain}, ROBOT.sample_times.control, tmp_path / "fig")
+    assert path == tmp_path / "fig" / "micarosi_detected_transient.png" and path.stat().st_size > 10_000
     js = [j for j, _ in seen]
     assert js == list(range(10)) * 2  # the refined run, then the exact one
     assert [e for _, e in seen[:4]] == plain.estimates[:4, 0].tolist()  # the estimate just told
