@@ -61,8 +61,8 @@ from cdpr.signals import AxisMode, Command
 from cdpr.types import FloatArray
 from controllers.stack import Stack
 from drivers.base import Drive
-from drivers.factory import make_drive, simulated_plant
-from scenarios.micarosi_disturbance import EFFECTS, _angle_deg, circle, controller_robot, gains
+from drivers.factory import simulated_plant
+from scenarios.micarosi_disturbance import _angle_deg, circle, circle_loop
 from scenarios.runner import ScenarioResult, register
 from scenarios.step_transient import KNOWN_AFTER_S, STEPS, periods
 
@@ -126,13 +126,7 @@ class _Loop:
         self.dt, self.wrench = dt, wrench
         self.told = wrench if told is None else told
         ev = {"events": [{"start": onset, "end": onset + check + 1.0, "wrench": wrench.tolist()}]}
-        sim = robot.replace(effects={**robot.effects, **EFFECTS, "external_wrench": ev})
-        stack = Stack(controller_robot(robot), gains(dt))
-        pose = circle(0.0).pose
-        stack.reset(pose)
-        drive = make_drive(sim, "sim", seed=seed, pose=pose, tensions=stack.home_tensions)
-        drive.start()
-        drive.activate()
+        drive, stack = circle_loop(robot, ev, seed)
         self.k0 = int(round(onset / dt)) + int(round(known_after / dt))
         for k in range(self.k0):  # the circle, the step acting from the onset's sample on
             drive.write(stack.update(drive.read(), circle(k * dt)).command)

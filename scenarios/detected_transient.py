@@ -97,11 +97,10 @@ from cdpr.arguments import check_vector
 from cdpr.config import RobotConfig
 from cdpr.signals import AxisMode, Command
 from cdpr.types import FloatArray
-from controllers.stack import Stack
 from drivers.base import Drive
-from drivers.factory import make_drive, simulated_plant
+from drivers.factory import simulated_plant
 from scenarios.closed_loop_transient import ClosedLoopTransient, closed_loop_transient, default_workers
-from scenarios.micarosi_disturbance import EFFECTS, _angle_deg, circle, controller_robot, gains
+from scenarios.micarosi_disturbance import _angle_deg, circle, circle_loop
 from scenarios.runner import ScenarioResult, register
 from scenarios.step_detection import UNIT_WRENCH, _counts, _predict, step_detection
 from scenarios.step_transient import KNOWN_AFTER_S, STEPS, periods
@@ -257,12 +256,7 @@ def refined_telling(
         raise ValueError(f"onset: must be after the initial convergence (5 s), got {onset}")
     k0 = int(round(onset / dt))
     ev = {"events": [{"start": onset, "end": onset + known_after + check + 1.0, "wrench": w.tolist()}]}
-    sim = robot.replace(effects={**robot.effects, **EFFECTS, "external_wrench": ev})
-    stack = Stack(controller_robot(robot), gains(dt))
-    stack.reset(circle(0.0).pose)
-    drive = make_drive(sim, "sim", seed=seed, pose=circle(0.0).pose, tensions=stack.home_tensions)
-    drive.start()
-    drive.activate()
+    drive, stack = circle_loop(robot, ev, seed)
     for k in range(k0):  # the circle to the onset's sample (the step acts from it on)
         drive.write(stack.update(drive.read(), circle(k * dt)).command)
     cpr = simulated_plant(drive).params.sensors.counts_per_rev

@@ -97,6 +97,7 @@ from cdpr.config import RobotConfig
 from cdpr.types import FloatArray
 from controllers.smc import ASTSMCGains
 from controllers.stack import Stack, StackGains, TrajectoryPoint
+from drivers.base import Drive
 from drivers.factory import DriveSpec, make_drive, simulated_plant
 from scenarios.runner import ScenarioResult, register
 
@@ -162,6 +163,21 @@ def circle_poses(t: FloatArray) -> FloatArray:
     out = np.zeros((t.shape[0], 6))
     out[:, 0], out[:, 1], out[:, 2] = 0.15 + 0.15 * np.cos(a), -0.145 + 0.15 + 0.15 * np.sin(a), 0.85
     return out
+
+
+def circle_loop(robot: RobotConfig, event: dict[str, Any], seed: int) -> tuple[Drive, Stack]:
+    """This scenario's stack and simulated drive at the circle's start, homed and
+    enabled, the plant with :data:`EFFECTS` and the ``external_wrench`` effect ``event``
+    (``{"events": [...]}``): the loop the step studies (:mod:`scenarios.step_transient`
+    and after it) run from."""
+    sim = robot.replace(effects={**robot.effects, **EFFECTS, "external_wrench": event})
+    stack = Stack(controller_robot(robot), gains(robot.sample_times.control))
+    pose = circle(0.0).pose
+    stack.reset(pose)
+    drive = make_drive(sim, "sim", seed=seed, pose=pose, tensions=stack.home_tensions)
+    drive.start()
+    drive.activate()
+    return drive, stack
 
 
 def _peak(a: np.ndarray) -> float:

@@ -90,8 +90,8 @@ from cdpr.signals import Command
 from cdpr.types import FloatArray
 from controllers.stack import Stack
 from drivers.base import Drive
-from drivers.factory import make_drive, simulated_plant
-from scenarios.micarosi_disturbance import EFFECTS, OMEGA, circle, controller_robot, gains
+from drivers.factory import simulated_plant
+from scenarios.micarosi_disturbance import OMEGA, circle, circle_loop
 from scenarios.runner import ScenarioResult, register
 from scenarios.step_transient import KNOWN_AFTER_S, STEPS
 
@@ -264,12 +264,7 @@ def step_detection(
     # feels it as a step at the copy's time
     end = max(onset, floor_from + window) + 1.0
     event = {"events": [{"start": 0.0, "end": end, "wrench": [0.0] * 6}]}
-    sim = robot.replace(effects={**robot.effects, **EFFECTS, "external_wrench": event})
-    stack = Stack(controller_robot(robot), gains(dt))
-    stack.reset(circle(0.0).pose)
-    drive = make_drive(sim, "sim", seed=seed, pose=circle(0.0).pose, tensions=stack.home_tensions)
-    drive.start()
-    drive.activate()
+    drive, stack = circle_loop(robot, event, seed)
     cpr = simulated_plant(drive).params.sensors.counts_per_rev
     per_count = 2.0 * math.pi / cpr if cpr > 0 else 0.0
     zero = np.zeros(6)
