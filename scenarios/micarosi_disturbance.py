@@ -80,7 +80,10 @@ knowing the step 2 ms after its onset, holds the push to 0.0037 deg and the payl
 told the step 2 ms late plus a planned 20 ms torque transient holds the push to 0.0076
 deg and the payload to 0.0093 deg; ``micarosi_step_detection`` (:mod:`scenarios.step_detection`)
 shows that a drum-cable model with the identified friction, handed the robot's state,
-finds both steps in the encoders 2 ms after their onset. With pushes that rise over
+finds both steps in the encoders 2 ms after their onset, and ``micarosi_detected_transient``
+(:mod:`scenarios.detected_transient`) closes the chain: that detector refined every cycle,
+told to this stack, plus per-axis transients scaled by it, holds the push to 0.022 deg and
+the payload to 0.043 deg. With pushes that rise over
 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts, with
 the plain low-passed stretch tensions). The criterion is kept as the issue states it, so the scenario reports
 ``passed: false`` on orientation."""
