@@ -17,16 +17,14 @@ from __future__ import annotations
 
 import argparse
 import copy
-import math
 import time
 
 import numpy as np
 
 from cdpr.config import load_robot
-from drivers.factory import simulated_plant
 from scenarios.detected_transient import _gauss_newton
 from scenarios.micarosi_disturbance import circle, circle_loop
-from scenarios.step_detection import _counts, _predict
+from scenarios.step_detection import _counts, _predict, per_count_of
 from scenarios.step_transient import STEPS
 
 
@@ -50,8 +48,7 @@ def main() -> None:
     drive, stack = circle_loop(robot, event, seed=0)
     for k in range(k0):
         drive.write(stack.update(drive.read(), circle(k * dt)).command)
-    cpr = simulated_plant(drive).params.sensors.counts_per_rev
-    per_count = 2.0 * math.pi / cpr if cpr > 0 else 0.0
+    per_count = per_count_of(drive)
     snapshot = copy.deepcopy(drive)
     cmds, seen = [], []
     for j in range(J + 1):  # the stack not told: the commands and readings after the onset

@@ -102,11 +102,20 @@ from drivers.factory import simulated_plant
 from scenarios.closed_loop_transient import ClosedLoopTransient, closed_loop_transient, default_workers
 from scenarios.micarosi_disturbance import _angle_deg, circle, circle_loop
 from scenarios.runner import ScenarioResult, register
-from scenarios.step_detection import UNIT_WRENCH, _counts, _predict, step_detection
+from scenarios.step_detection import _counts, _maps, _predict, per_count_of, step_detection
 from scenarios.step_transient import KNOWN_AFTER_S, STEPS, periods
 
 Reading = Literal["full", "force"]
 READINGS: tuple[Reading, ...] = ("full", "force")
+
+
+def _detector_periods(known_after: float, dt: float) -> int:
+    """``known_after`` (s) in control periods ``dt``: a multiple, at least one (the step
+    shows in the readings from the first sample after its onset)."""
+    j = periods("known_after", known_after, dt)
+    if j < 1:
+        raise ValueError(f"known_after: a detector needs at least one sample after the onset ({dt} s), got 0")
+    return j
 
 
 @dataclass(frozen=True)
@@ -151,9 +160,7 @@ def detected_transient(
     if reading not in READINGS:
         raise ValueError(f"reading: must be one of {READINGS}, got {reading!r}")
     dt = robot.sample_times.control
-    j = periods("known_after", known_after, dt)
-    if j < 1:
-        raise ValueError(f"known_after: a detector needs at least one sample after the onset ({dt} s), got 0")
+    j = _detector_periods(known_after, dt)
     # the floor is not needed: its shortest window, at its earliest start
     det = step_detection(
         robot, {"step": w.tolist()}, onset=onset, floor_from=5.0, window=2 * known_after, horizon=known_after,
@@ -214,12 +221,7 @@ def _gauss_newton(
     est = start.copy()
     for _ in range(steps):
         base = _predict(snapshot, commands, est, per_count)
-        S = np.empty((base.size, 3))
-        for c in range(3):
-            probe = est.copy()
-            probe[c] += UNIT_WRENCH
-            S[:, c] = ((_predict(snapshot, commands, probe, per_count) - base) / UNIT_WRENCH).ravel()
-        est = est.copy()
+        S = _maps(snapshot, commands, base, per_count, about=est, columns=3).reshape(-1, 3)
         est[:3] += np.linalg.lstsq(S, (seen - base).ravel(), rcond=None)[0]
     return est
 
@@ -245,9 +247,7 @@ def refined_telling(
     on the true plant, beside the same loop told the true wrench from the same cycle."""
     w = check_vector("wrench", wrench, 6)
     dt = robot.sample_times.control
-    j0 = periods("known_after", known_after, dt)
-    if j0 < 1:
-        raise ValueError(f"known_after: a detector needs at least one sample after the onset ({dt} s), got 0")
+    j0 = _detector_periods(known_after, dt)
     j1 = j0 + periods("refine_for", refine_for, dt)
     n = periods("check", check, dt)
     if n < 1:
@@ -259,8 +259,7 @@ def refined_telling(
     drive, stack = circle_loop(robot, ev, seed)
     for k in range(k0):  # the circle to the onset's sample (the step acts from it on)
         drive.write(stack.update(drive.read(), circle(k * dt)).command)
-    cpr = simulated_plant(drive).params.sensors.counts_per_rev
-    per_count = 2.0 * math.pi / cpr if cpr > 0 else 0.0
+    per_count = per_count_of(drive)
     at_onset = copy.deepcopy(drive), copy.deepcopy(stack)
     told: list[FloatArray] = []
     traces: list[FloatArray] = []
@@ -360,8 +359,7 @@ def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioR
     figure ``micarosi_detected_transient.png`` of the refined estimates and rotations."""
     metrics: dict[str, float] = {"known_after_s": KNOWN_AFTER_S}
     results: dict[tuple[str, str], DetectedTransient] = {}
-    steps: Mapping[str, list[float]] = STEPS
-    for name, wrench in steps.items():
+    for name, wrench in STEPS.items():
         for reading in READINGS:
             tag = f"{name}_{reading}"
 
@@ -391,7 +389,7 @@ def run(robot: RobotConfig, seed: int = 0, out: Path | None = None) -> ScenarioR
         metrics[f"basis_{axis}_max_torque_Nm"] = float(np.abs(basis.torques[i]).max())
     refined: dict[str, RefinedTelling] = {}
     told_runs: dict[str, RefinedTelling] = {}
-    for name, wrench in steps.items():
+    for name, wrench in STEPS.items():
         print(f"  {name}: the refining detector, told and with the basis", file=sys.stderr, flush=True)
         told = told_runs[name] = refined_telling(robot, wrench, seed=seed)
         rt = refined[name] = refined_telling(robot, wrench, seed=seed, transient=basis)

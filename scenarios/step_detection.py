@@ -206,16 +206,28 @@ def _predict(snapshot: Drive, commands: list[Command], wrench: FloatArray, per_c
     return out
 
 
-def _maps(snapshot: Drive, commands: list[Command], base: FloatArray, per_count: float) -> FloatArray:
-    """(H, m, 6): the predictor's response ``S_j``, counts per N (N m), to a wrench step at
-    ``snapshot``, fed ``commands``; ``base`` (H, m) is its prediction without a step."""
+def _maps(
+    snapshot: Drive, commands: list[Command], base: FloatArray, per_count: float,
+    about: FloatArray | None = None, columns: int = 6,
+) -> FloatArray:  # fmt: skip
+    """(H, m, columns): the predictor's response ``S_j``, counts per N (N m), to a wrench
+    step at ``snapshot``, fed ``commands``: forward differences of :data:`UNIT_WRENCH`
+    about the wrench ``about`` (6,) (zero when None), whose prediction is ``base`` (H, m);
+    the first ``columns`` components (3: the force alone)."""
     H, m = base.shape
-    S = np.empty((H, m, 6))
-    for c in range(6):
-        unit = np.zeros(6)
-        unit[c] = UNIT_WRENCH
-        S[:, :, c] = (_predict(snapshot, commands, unit, per_count) - base) / UNIT_WRENCH
+    at = np.zeros(6) if about is None else about
+    S = np.empty((H, m, columns))
+    for c in range(columns):
+        probe = at.copy()
+        probe[c] += UNIT_WRENCH
+        S[:, :, c] = (_predict(snapshot, commands, probe, per_count) - base) / UNIT_WRENCH
     return S
+
+
+def per_count_of(drive: Drive) -> float:
+    """rad per encoder count of the simulated ``drive``'s drums (0: readings not quantised)."""
+    cpr = simulated_plant(drive).params.sensors.counts_per_rev
+    return 2.0 * math.pi / cpr if cpr > 0 else 0.0
 
 
 def _inverses(S: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -265,8 +277,7 @@ def step_detection(
     end = max(onset, floor_from + window) + 1.0
     event = {"events": [{"start": 0.0, "end": end, "wrench": [0.0] * 6}]}
     drive, stack = circle_loop(robot, event, seed)
-    cpr = simulated_plant(drive).params.sensors.counts_per_rev
-    per_count = 2.0 * math.pi / cpr if cpr > 0 else 0.0
+    per_count = per_count_of(drive)
     zero = np.zeros(6)
     m = robot.m
     pending: collections.deque[tuple[int, Drive]] = collections.deque()
