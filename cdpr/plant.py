@@ -119,6 +119,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import lsq_linear
+from scipy.spatial.transform import Rotation
 
 from cdpr.cables import _kernels as kern
 from cdpr.cables.fem import FemCable
@@ -2218,6 +2219,76 @@ class Plant:
             friction=replace(fr, static=fr.coulomb, schedule_static=fr.schedule_coulomb),
         )
 
+    def add_wrench(self, wrench: npt.ArrayLike) -> None:
+        """Add a constant external wrench ``wrench`` (6,) N, N m (world frame, about the
+        platform origin) from now on, on top of the ``external_wrench`` events: a new event
+        from ``t`` to the end of time.  With ``copy.deepcopy`` this probes how the robot
+        answers a wrench, e.g. the wrench columns of :func:`cdpr.linearisation.linearise_period`."""
+        w = np.asarray(wrench, dtype=float)
+        if w.shape != (6,) or not np.all(np.isfinite(w)):
+            raise ValueError(f"wrench must be a finite (6,) wrench [N, N m], got {wrench!r}")
+        row = np.concatenate([[self.t, math.inf], w, [0.0]])
+        self._ext = np.vstack([self._ext, row])
+        p = self.params
+        self.params = replace(
+            p,
+            ext_start=np.append(p.ext_start, self.t),
+            ext_end=np.append(p.ext_end, math.inf),
+            ext_wrench=np.vstack([p.ext_wrench.reshape(-1, 6), w]),
+            ext_rise=np.append(p.ext_rise, 0.0),
+        )
+
+    @property
+    def position_and_angles(self) -> tuple[FloatArray, FloatArray]:
+        """The platform position (3,) m and the true motor angles (m,) rad, without the rest
+        of :attr:`state` (a fifth of its cost: for observers that run a plant every cycle)."""
+        m = self.params.m
+        return self._y[0:3].copy(), self._y[13 : 13 + m].copy()
+
+    @property
+    def minimal_dimension(self) -> int:
+        """Length ``12 + 2 m`` of the minimal coordinates of :meth:`displace` and :meth:`deviation`."""
+        return 12 + 2 * self.params.m
+
+    def deviation(self, reference: Plant) -> FloatArray:
+        """This plant's state relative to ``reference``'s in minimal coordinates (12 + 2m,):
+        position (m), orientation as the world-frame rotation vector ``phi`` with
+        ``R = exp([phi]x) R_ref`` (rad), linear velocity (m/s), angular velocity (rad/s,
+        world), motor angles (rad), motor speeds (rad/s).  Rigid and elastic cables only."""
+        self._check_minimal(reference)
+        m = self.params.m
+        y, y0 = self._y, reference._y
+        d = np.empty(12 + 2 * m)
+        d[0:3] = y[0:3] - y0[0:3]
+        d[3:6] = _rotvec(_quat_to_R(y[3:7]) @ _quat_to_R(y0[3:7]).T)
+        d[6:12] = y[7:13] - y0[7:13]
+        d[12:] = y[13 : 13 + 2 * m] - y0[13 : 13 + 2 * m]
+        return d
+
+    def displace(self, delta: npt.ArrayLike) -> None:
+        """Move the state by ``delta`` (12 + 2m,) in the minimal coordinates of
+        :meth:`deviation` (the orientation turned by ``exp([phi]x)`` in the world frame), and
+        re-evaluate the tensions and accelerations there.  Nothing else changes (time,
+        switches, the energy books).  Rigid and elastic cables only."""
+        self._check_minimal(self)
+        m = self.params.m
+        d = np.asarray(delta, dtype=float)
+        if d.shape != (12 + 2 * m,) or not np.all(np.isfinite(d)):
+            raise ValueError(f"delta must be a finite ({12 + 2 * m},) array, got shape {d.shape}")
+        y = self._y
+        y[0:3] += d[0:3]
+        y[3:7] = _turn_quat(d[3:6], y[3:7])
+        y[7:13] += d[6:12]
+        y[13 : 13 + 2 * m] += d[12:]
+        elastic = self._par[_PELASTIC] > 0.5
+        _rhs(self.t, y, self._tau, elastic, self._sw, self._cab, self._par, self._sched, self._ext, self._out)
+
+    def _check_minimal(self, other: Plant) -> None:
+        if self._fem is not None or other._fem is not None:
+            raise ValueError("minimal coordinates exist for rigid and elastic cables only, not fem_cable")
+        if other.params.m != self.params.m:
+            raise ValueError(f"reference has {other.params.m} cables, this plant {self.params.m}")
+
     def _check_axis(self, axis: int) -> None:
         if not 0 <= axis < self.params.m:
             raise ValueError(f"axis must be in [0, {self.params.m}), got {axis}")
@@ -2407,3 +2478,24 @@ def _rpy_to_quat(nu: FloatArray) -> FloatArray:
             sp * ct * cf - cp * st * sf,
         ]
     )
+
+
+def _rotvec(R: FloatArray) -> FloatArray:
+    """Rotation vector (3,) rad of the rotation matrix ``R`` (the logarithm of SO(3))."""
+    return np.asarray(Rotation.from_matrix(R).as_rotvec())
+
+
+def _turn_quat(phi: FloatArray, q: FloatArray) -> FloatArray:
+    """The unit quaternion ``[w, x, y, z]`` of ``exp([phi]x) R(q)``: ``q`` turned by the
+    world-frame rotation vector ``phi`` (3,) rad (Hamilton product ``q_phi q``, normalised)."""
+    a = math.sqrt(float(phi @ phi))
+    s = 0.5 if a < 1e-8 else math.sin(0.5 * a) / a  # sin(a/2)/a -> 1/2
+    w0, x0, y0, z0 = math.cos(0.5 * a), s * phi[0], s * phi[1], s * phi[2]
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    out = np.array([
+        w0 * w - x0 * x - y0 * y - z0 * z,
+        w0 * x + x0 * w + y0 * z - z0 * y,
+        w0 * y - x0 * z + y0 * w + z0 * x,
+        w0 * z + x0 * y - y0 * x + z0 * w,
+    ])  # fmt: skip
+    return out / math.sqrt(float(out @ out))
