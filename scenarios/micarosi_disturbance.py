@@ -83,7 +83,12 @@ shows that a drum-cable model with the identified friction, handed the robot's s
 finds both steps in the encoders 2 ms after their onset, and ``micarosi_detected_transient``
 (:mod:`scenarios.detected_transient`) closes the chain: that detector refined every cycle,
 told to this stack, plus per-axis transients scaled by it, holds the push to 0.022 deg and
-the payload to 0.043 deg. With pushes that rise over
+the payload to 0.043 deg, and ``micarosi_disturbance_observed`` puts a real-time
+disturbance observer into this scenario's loop (a Kalman filter on the drum-cable model,
+:mod:`controllers.wrench_kalman`, 0.1 ms a cycle): it finds the steps within 5 ms with no
+false alarm and, told to this stack, halves the peaks (0.21 deg, 1.8 mm: what telling
+the wrench without a planned transient can give, whose bound is the 0.085 deg of
+``micarosi_disturbance_known``). With pushes that rise over
 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts, with
 the plain low-passed stretch tensions). The criterion is kept as the issue states it, so the scenario reports
 ``passed: false`` on orientation."""
@@ -95,11 +100,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from cdpr.config import RobotConfig
+from cdpr.signals import AxisMode
 from cdpr.types import FloatArray
 from controllers.smc import ASTSMCGains
 from controllers.stack import Stack, StackGains, TrajectoryPoint
+from controllers.wrench_kalman import ModelWrenchObserver, WrenchGate, WrenchKalmanNoise, scheduled_observer
 from drivers.base import Drive
 from drivers.factory import DriveSpec, make_drive, simulated_plant
 from scenarios.runner import ScenarioResult, register
@@ -112,12 +120,13 @@ EVENTS: list[dict[str, Any]] = [
     {"start": 143.0, "end": 155.0, "wrench": [100.0, 0.0, 0.0, 0.0, 0.0, 0.0]},
 ]
 LAG = 0.00057665  # thesis (4.31)
+TORQUE_DEAD_TIME = 0.002  # torque mode: the field bus both ways (module docstring)
 EFFECTS = {
     "cable_elasticity": {},
     # small servo drivetrain (torques at the motor, N m): assumed values of the order of the
     # AM8033's no-load friction; stiction 30 % above Coulomb (NOTES.md, Armstrong et al.)
     "friction": {"viscous": 2e-5, "coulomb": 0.01, "static": 0.013, "stribeck_velocity": 0.5},
-    "actuation": {"dead_time": 0.006, "lag": LAG, "torque_dead_time": 0.002, "torque_lag": LAG},
+    "actuation": {"dead_time": 0.006, "lag": LAG, "torque_dead_time": TORQUE_DEAD_TIME, "torque_lag": LAG},
     "encoder": {"counts_per_rev": 2**20},
     "external_wrench": {"events": EVENTS},
 }
@@ -236,6 +245,51 @@ def run_known(
     return res
 
 
+@register(
+    "micarosi_disturbance_observed",
+    "micarosi_disturbance with a Kalman wrench observer on the drum-cable model telling the stack",
+    "micarosi",
+)
+def run_observed(
+    robot: RobotConfig, seed: int = 0, out: Path | None = None, drive: str | DriveSpec | None = None
+) -> ScenarioResult:
+    """:func:`run` with the stack told what :func:`circle_observer` estimates from the
+    encoders, through a :class:`~controllers.wrench_kalman.WrenchGate` (low-passed, and only
+    while a wrench is confirmed): a real-time disturbance observer in the loop, instead of
+    the ideal one of ``micarosi_disturbance_known``.  The same metrics and criterion, and
+    ``observer_floor_N`` (the largest estimated force from 1 s on outside the events and the
+    0.2 s after each), ``false_alarms`` (gate openings outside the events),
+    ``detected_after_ms`` (the longest time from an event's start to the first cycle told).
+    Measured: 0.206 deg and 1.8 mm at most (0.333 deg and 8.9 mm told nothing, 0.085 deg
+    told every wrench exactly), the floor 11.5 N, no false alarm, each step told within 5 ms."""
+    return _run(robot, seed, out, drive, known=False, observed=True)
+
+
+#: The drives' torque path as the controller knows it: dead time and lag (s), module docstring.
+TORQUE_PATH = (TORQUE_DEAD_TIME, LAG)
+#: Poses along the circle the observer's gains are designed at (22.5 deg apart, <= 0.06 m).
+OBSERVER_POSES = 16
+#: The observer's noise: an unmodelled motor torque of 3 mN m per period (a third of the
+#: Coulomb level).  1 and 2 mN m give the same peaks here (0.211 and 0.215 deg) with a higher
+#: floor (21 and 15 N against 11.5 N); with 1 mN m told unsmoothed (no gate), the loop lost
+#: its stability in the +100 N push; 10 mN m told the pushes 1 ms later (all measured).
+OBSERVER_NOISE = WrenchKalmanNoise(motor_torque=3e-3)
+#: The observer's estimate is told to the stack from this time on (s): before it, the drives'
+#: switch from holding to torque mode (its first period's torque) is not in the model.
+OBSERVER_FROM_S = 1.0
+
+
+def circle_observer(robot: RobotConfig, stack: Stack) -> ModelWrenchObserver:
+    """The wrench observer of ``micarosi_disturbance_observed`` for the controller of
+    ``robot`` (:func:`controller_robot`): gains at :data:`OBSERVER_POSES` poses of the circle
+    under ``stack``'s holding tensions, the model homed with the encoders at the circle's
+    start under ``stack.home_tensions`` (:meth:`Stack.reset`)."""
+    period = 2.0 * math.pi / OMEGA
+    poses = [circle(j * period / OBSERVER_POSES).pose for j in range(OBSERVER_POSES)]
+    tensions = [stack.home_tensions] + [stack.hold_tensions(p) for p in poses[1:]]
+    return scheduled_observer(controller_robot(robot), poses, tensions, 0, *TORQUE_PATH, OBSERVER_NOISE)
+
+
 def held_torque_rotation(
     robot: RobotConfig, wrench: list[float], after: tuple[float, ...], start: float = 0.2
 ) -> list[float]:
@@ -255,8 +309,9 @@ def held_torque_rotation(
 
 
 def _run(
-    robot: RobotConfig, seed: int, out: Path | None, drive: str | DriveSpec | None, known: bool
-) -> ScenarioResult:
+    robot: RobotConfig, seed: int, out: Path | None, drive: str | DriveSpec | None, known: bool,
+    observed: bool = False,
+) -> ScenarioResult:  # fmt: skip
     sim_robot = robot.replace(effects={**robot.effects, **EFFECTS})
     dt = robot.sample_times.control
     start = circle(0.0)
@@ -270,13 +325,26 @@ def _run(
     true_pose, fk_pose = np.empty((n, 6)), np.empty((n, 6))
     fmin, fmax = np.full(n, np.inf), np.full(n, -np.inf)
     statuses: set[str] = set()
+    observer = circle_observer(robot, stack) if observed else None
+    gate = WrenchGate()
+    estimate, told = np.zeros((n, 6)), np.zeros(n, dtype=bool)
     drv.start()
     drv.activate()
     try:
         for k in range(n):
-            o = stack.update(drv.read(), circle(T[k]), known_wrench(T[k]) if known else None)
+            meas = drv.read()
+            tell = known_wrench(T[k]) if known else None
+            if observer is not None:
+                estimate[k] = observer.correct(meas.motor_angles)
+                tell = gate(estimate[k]) if T[k] >= OBSERVER_FROM_S else None
+                told[k] = tell is not None
+            o = stack.update(meas, circle(T[k]), tell)
             statuses.add(o.status)
             drv.write(o.command)
+            if observer is not None:
+                if any(md is not AxisMode.TORQUE for md in o.command.modes):
+                    raise RuntimeError("the wrench observer needs torque commands (StackGains.output torque)")
+                observer.predict(o.command.setpoints)
             s = plant.state
             true_pose[k], fk_pose[k] = s.pose, o.pose
             fmin[k], fmax[k] = s.tension.min(), s.tension.max()
@@ -292,6 +360,7 @@ def _run(
         fmin[:n_run],
         fmax[:n_run],
     )
+    estimate, told = estimate[:n_run], told[:n_run]
     ref = circle_poses(T + dt)  # the pose after each cycle's command
     pos_err = np.linalg.norm(true_pose[:, :3] - ref[:, :3], axis=1)
     rot_err = _angle_deg(true_pose[:, 3:])
@@ -321,6 +390,8 @@ def _run(
         "simulated_s": float(n_run * dt),
         "cycles_not_ok": float(len(statuses - {"ok"})),
     }
+    if observed:
+        metrics.update(_observer_metrics(T, estimate, told))
     passed = (
         n_run == n
         and metrics["max_pos_error_m"] <= 0.01
@@ -328,7 +399,7 @@ def _run(
         and metrics["min_tension_N"] >= robot.tension.min - 1e-6
         and metrics["max_tension_N"] <= robot.tension.max + 1e-6
     )
-    name = "micarosi_disturbance_known" if known else "micarosi_disturbance"
+    name = "micarosi_disturbance" + ("_known" if known else "_observed" if observed else "")
     figures: list[str] = []
     if out is not None:
         figures.append(str(_plot(T, pos_err, rot_err, Path(out), name)))
@@ -337,6 +408,25 @@ def _run(
         passed=passed,
         notes="passes within 0.01 m and 0.01 deg (true pose) after 5 s with true tensions inside the limits",
     )  # fmt: skip
+
+
+def _observer_metrics(T: np.ndarray, estimate: np.ndarray, told: npt.NDArray[np.bool_]) -> dict[str, float]:
+    """``observer_floor_N``, ``false_alarms`` and ``detected_after_ms`` of :func:`run_observed`."""
+    quiet = T >= OBSERVER_FROM_S
+    inside = np.zeros(T.shape[0], dtype=bool)
+    for e in EVENTS:
+        quiet &= ~((T >= e["start"]) & (T < e["end"] + 0.2))
+        inside |= (T >= e["start"]) & (T < e["end"] + 0.2)
+    opened = np.flatnonzero(np.diff(told.astype(int)) == 1) + 1
+    late = []
+    for e in EVENTS:
+        after = np.flatnonzero(told & (T >= e["start"]) & (T < e["end"]))
+        late.append(round((T[after[0]] - e["start"]) * 1e3, 6) if after.size else math.inf)
+    return {
+        "observer_floor_N": _peak(np.linalg.norm(estimate[quiet, :3], axis=1)),
+        "false_alarms": float(np.count_nonzero(~inside[opened])),
+        "detected_after_ms": float(max(late)),
+    }
 
 
 def _plot(T: np.ndarray, pos_err: np.ndarray, rot_err: np.ndarray, out: Path, name: str) -> Path:
@@ -355,7 +445,8 @@ def _plot(T: np.ndarray, pos_err: np.ndarray, rot_err: np.ndarray, out: Path, na
     for e in EVENTS:
         for a in ax:
             a.axvspan(e["start"], e["end"], color="0.85")
-    told = ", every wrench told to the controller" if name.endswith("known") else ""
+    variants = {"known": ", every wrench told to the controller", "observed": ", the observer telling it"}
+    told = next((v for k, v in variants.items() if name.endswith(k)), "")
     fig.suptitle(f"MiCaRoSi on the circle (4.33): payload 55-61 s, pushes 122-127 s and 143-155 s{told}")
     fig.tight_layout()
     out.mkdir(parents=True, exist_ok=True)

@@ -7,7 +7,18 @@ import numpy as np
 import pytest
 
 from cdpr.config import load_robot
-from scenarios.micarosi_disturbance import EVENTS, held_torque_rotation, known_wrench
+from controllers.wrench_kalman import WrenchGate
+from drivers.factory import simulated_plant
+from scenarios.micarosi_disturbance import (
+    EVENTS,
+    OBSERVER_FROM_S,
+    _angle_deg,
+    circle,
+    circle_loop,
+    circle_observer,
+    held_torque_rotation,
+    known_wrench,
+)
 
 ROBOT = load_robot("micarosi")
 
@@ -27,3 +38,36 @@ def test_known_wrench_follows_the_event_table():
     np.testing.assert_array_equal(known_wrench(130.0), np.zeros(6))
     np.testing.assert_array_equal(known_wrench(150.0), [100, 0, 0, 0, 0, 0])
     assert known_wrench(154.9999)[0] == pytest.approx(100.0) and known_wrench(155.0)[0] == 0.0
+
+
+def _push_run(tell: bool) -> tuple[float, int | None]:
+    """The scenario's loop with a -100 N push at 2 s: the peak rotation (deg) over the 0.5 s
+    after it, and the first cycle the gate told the stack (``None``: never), observer on."""
+    dt = ROBOT.sample_times.control
+    drive, stack = circle_loop(
+        ROBOT, {"events": [{"start": 2.0, "end": 9.0, "wrench": [-100.0, 0, 0, 0, 0, 0]}]}, 0
+    )
+    obs, gate, plant = circle_observer(ROBOT, stack), WrenchGate(), simulated_plant(drive)
+    first, peak = None, 0.0
+    for k in range(2500):
+        meas = drive.read()
+        estimate = obs.correct(meas.motor_angles)
+        told = gate(estimate) if k * dt >= OBSERVER_FROM_S else None
+        if told is not None and first is None:
+            first = k
+        o = stack.update(meas, circle(k * dt), told if tell else None)
+        drive.write(o.command)
+        obs.predict(o.command.setpoints)
+        if k >= 2000:
+            peak = max(peak, float(_angle_deg(plant.state.pose[None, 3:])[0]))
+    return peak, first
+
+
+def test_the_observer_told_through_its_gate_about_halves_what_a_push_turns():
+    """``micarosi_disturbance_observed`` in a 2.5 s excerpt: the gate opens 3-6 ms after the
+    push (never before it), and told, the stack lets the platform turn by little more than
+    half as much (0.112 against 0.242 deg, measured)."""
+    untold, first = _push_run(tell=False)
+    told, first_told = _push_run(tell=True)
+    assert first is not None and 2003 <= first <= 2006 and first_told == first
+    assert told < 0.55 * untold

@@ -1,0 +1,209 @@
+"""Tests for controllers.wrench_kalman: the torque path, the Kalman wrench estimate on the
+linear model and on the simulated MiCaRoSi, the model-based observer along the circle,
+and the gate that decides what the stack is told."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cdpr.config import load_robot
+from cdpr.linearisation import PeriodModel, linearise_period
+from cdpr.plant import CommandChannel, Plant
+from cdpr.signals import AxisMode, Command
+from controllers.stack import Stack
+from controllers.wrench_kalman import (
+    WrenchGate,
+    WrenchKalmanFilter,
+    WrenchKalmanNoise,
+    dead_periods,
+    torque_path,
+)
+from drivers.factory import make_drive
+from scenarios.micarosi_disturbance import (
+    EFFECTS,
+    LAG,
+    TORQUE_DEAD_TIME,
+    circle,
+    circle_loop,
+    circle_observer,
+    controller_robot,
+    gains,
+)
+
+ROBOT = load_robot("micarosi")
+DT = ROBOT.sample_times.control
+
+
+@pytest.fixture(scope="module")
+def start() -> tuple[np.ndarray, np.ndarray, PeriodModel]:
+    """The circle's start pose, the stack's tensions there and the robot linearised there."""
+    stack = Stack(controller_robot(ROBOT), gains(DT))
+    pose = circle(0.0).pose
+    stack.reset(pose)
+    smooth = ROBOT.replace(effects={"cable_elasticity": {}, "friction": {"viscous": 2e-5}})
+    model = linearise_period(Plant(smooth, pose=pose, tensions=stack.home_tensions))
+    return pose, stack.home_tensions, model
+
+
+def kalman(model: PeriodModel, noise: WrenchKalmanNoise | None = None) -> WrenchKalmanFilter:
+    return WrenchKalmanFilter(model, dead_periods(TORQUE_DEAD_TIME, DT), LAG, noise)
+
+
+def test_dead_periods_leave_out_the_exchange_period() -> None:
+    assert dead_periods(0.002, 0.001) == 1
+    assert dead_periods(0.006, 0.001) == 5
+    assert dead_periods(0.0, 0.001) == 0
+    with pytest.raises(ValueError, match="dead_time must be >= 0"):
+        dead_periods(-0.001, 0.001)
+
+
+@pytest.mark.parametrize("dead", [0, 1, 3])
+def test_torque_path_delays_and_lags_like_the_drives_channel(dead: int) -> None:
+    """The applied-torque rows of the augmented model equal a CommandChannel fed the same
+    commands, and the plant rows integrate what was applied (A = I, B = I here)."""
+    m, n = 2, 16
+    B = np.zeros((n, m))
+    B[:m] = np.eye(m)
+    model = PeriodModel(
+        A=np.eye(n), B=B, E=np.zeros((n, 6)), C_tension=np.zeros((m, n)), drift=np.zeros(n),
+        torque=np.zeros(m), tension=np.zeros(m), period=0.001,
+    )  # fmt: skip
+    F, G, _ = torque_path(model, dead, LAG)
+    chan = CommandChannel(m, 0.001, dead_time=dead * 0.001, lag=LAG)
+    X = np.zeros(F.shape[0])
+    total = np.zeros(m)
+    rng = np.random.default_rng(0)
+    for _ in range(12):
+        u = rng.standard_normal(m)
+        X = F @ X + G @ u
+        applied = chan(u)
+        total += applied
+        np.testing.assert_allclose(X[n : n + m], applied, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(X[:m], total, rtol=0, atol=1e-13)
+    with pytest.raises(ValueError, match="dead must be >= 0"):
+        torque_path(model, -1, LAG)
+
+
+def test_filter_recovers_a_wrench_step_on_its_own_model(
+    start: tuple[np.ndarray, np.ndarray, PeriodModel],
+) -> None:
+    """The linear model driven by a 40 N step, encoders quantised: the estimate converges to
+    the step within a few periods, unbiased, its spread inside the filter's own sigma
+    (which is wider: it assumes the wrench walks by ``wrench_force`` every period)."""
+    _, _, model = start
+    kf = kalman(model)
+    q = 2 * math.pi / 2**20
+    F, G, Ea = torque_path(model, dead_periods(TORQUE_DEAD_TIME, DT), LAG)
+    X = np.zeros(F.shape[0])
+    w = np.array([0.0, 40.0, 0.0, 0.0, 0.0, 0.0])
+    errs = []
+    for k in range(60):
+        y = np.round(X[model.angle_rows] / q) * q
+        est = kf.correct(y)
+        errs.append(est - (w if k > 10 else 0.0))
+        kf.predict(np.zeros(model.m))
+        X = F @ X + Ea @ (w if k >= 10 else np.zeros(6))
+    late = np.array(errs[20:])[:, :3]
+    assert np.abs(late.mean(axis=0)).max() < 1.0
+    assert np.all(np.sqrt((late**2).mean(axis=0)) < kf.wrench_std[:3])
+    assert np.abs(late).max() < 3 * kf.wrench_std[:3].max()
+    assert np.all(kf.wrench_std[:3] > 1.0) and np.all(kf.wrench_std[:3] < 20.0)  # N: a real, finite spread
+
+
+def _held(start: tuple[np.ndarray, np.ndarray, PeriodModel], wrench: list[float]) -> np.ndarray:
+    """Estimates per cycle from the linear filter on the full simulated robot (stiction,
+    quantised encoders, 2 ms torque path) held at the circle's start by its holding
+    torques, a step of ``wrench`` at 0.2 s."""
+    pose, tensions, model = start
+    ev = {"events": [{"start": 0.2, "end": 10.0, "wrench": wrench}]}
+    drive = make_drive(
+        ROBOT.replace(effects={**EFFECTS, "external_wrench": ev}), "sim", seed=0, pose=pose, tensions=tensions
+    )
+    drive.start()
+    drive.activate()
+    drive.read()  # the drives hold one period before the torque mode (their torque history)
+    kf = kalman(model)
+    theta0 = drive.read().motor_angles.copy()
+    hold = Command.uniform(AxisMode.TORQUE, model.torque)
+    out = []
+    for _ in range(230):
+        out.append(kf.correct(drive.read().motor_angles - theta0))
+        drive.write(hold)
+        kf.predict(np.zeros(model.m))
+    return np.array(out)
+
+
+def test_push_and_payload_are_estimated_within_milliseconds_on_the_simulated_robot(
+    start: tuple[np.ndarray, np.ndarray, PeriodModel],
+) -> None:
+    first = 200  # the first sample after the onset at 0.2 s (the step shows in it)
+    push = _held(start, [-100.0, 0, 0, 0, 0, 0])
+    assert np.abs(push[:first]).max() < 1.0  # nothing before the step
+    assert push[first, 0] < -10.0  # it shows in the first sample
+    assert abs(push[first + 1, 0] + 100.0) < 15.0  # 2 ms after the onset
+    assert abs(push[first + 9, 0] + 100.0) < 5.0  # 10 ms
+    assert np.abs(push[first + 1 : first + 10, 1:3]).max() < 6.0  # little along y and z
+    payload = _held(start, [0.0, 0, -50.0, 0, 0, 0])
+    assert abs(payload[first + 1, 2] + 50.0) < 10.0
+    assert abs(payload[first + 9, 2] + 50.0) < 5.0
+    assert np.abs(payload[first + 1 : first + 10, :2]).max() < 8.0
+
+
+def test_model_observer_follows_the_circle_and_finds_a_push() -> None:
+    """On the circle under the stack (not told), the observer's estimate stays near zero
+    through the drums' reversals, and finds a -100 N push 2 s in within 10 ms."""
+    drive, stack = circle_loop(
+        ROBOT, {"events": [{"start": 2.0, "end": 9.0, "wrench": [-100.0, 0, 0, 0, 0, 0]}]}, 0
+    )
+    obs = circle_observer(ROBOT, stack)
+    est = []
+    for k in range(2100):
+        meas = drive.read()
+        est.append(obs.correct(meas.motor_angles))
+        o = stack.update(meas, circle(k * DT))
+        drive.write(o.command)
+        obs.predict(o.command.setpoints)
+    e = np.array(est)
+    floor = np.linalg.norm(e[1000:2000, :3], axis=1)
+    assert floor.max() < 20.0 and np.median(floor) < 6.0
+    assert abs(e[2009, 0] + 100.0) < 10.0 and np.abs(e[2009, 1:3]).max() < 10.0
+    assert abs(e[2099, 0] + 100.0) < 5.0
+    assert obs.active in range(len(obs.filters))
+
+
+def test_bad_samples_and_commands(start: tuple[np.ndarray, np.ndarray, PeriodModel]) -> None:
+    kf = kalman(start[2])
+    kf.correct(np.full(8, 1e-5))
+    before = kf.wrench
+    assert np.abs(before).max() > 0.0
+    assert np.array_equal(kf.correct(np.full(8, math.nan)), before)  # skipped, as a stale sample
+    with pytest.raises(ValueError, match=r"angles must be \(8,\)"):
+        kf.correct([0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="command must be a finite"):
+        kf.predict(np.full(8, math.inf))
+    kf.reset()
+    assert not kf.wrench.any()
+    with pytest.raises(ValueError, match="motor_torque"):
+        WrenchKalmanNoise(motor_torque=0.0)
+    with pytest.raises(ValueError, match="encoder"):
+        WrenchKalmanNoise(encoder=math.nan)
+
+
+def test_gate_tells_only_a_confirmed_wrench_low_passed() -> None:
+    g = WrenchGate(on=30.0, off=15.0, confirm=2, release=3, smoothing=0.5)
+    assert g([0, 0, 20.0, 0, 0, 0]) is None  # under the threshold
+    assert g([0, 0, 80.0, 1.0, 0, 0]) is None  # low-passed 50 N: the first cycle above
+    told = g([0, 0, 80.0, 1.0, 0, 0])  # 65 N: confirmed
+    assert told is not None and told[2] == pytest.approx(65.0) and not told[3:].any()  # force only
+    assert g([math.nan] * 6) is not None  # a bad estimate changes nothing
+    for _ in range(4):
+        told = g(np.zeros(6))
+    assert told is not None  # 4 cycles: the low-passed force is under 15 N only since the 2nd
+    assert g(np.zeros(6)) is None  # third cycle below: released
+    with pytest.raises(ValueError, match="off <= on"):
+        WrenchGate(on=10.0, off=20.0)
+    with pytest.raises(ValueError, match="smoothing"):
+        WrenchGate(smoothing=0.0)
