@@ -2273,8 +2273,10 @@ class Plant:
         self._check_minimal(self)
         m = self.params.m
         d = np.asarray(delta, dtype=float)
-        if d.shape != (12 + 2 * m,) or not np.all(np.isfinite(d)):
-            raise ValueError(f"delta must be a finite ({12 + 2 * m},) array, got shape {d.shape}")
+        with np.errstate(over="ignore"):  # a finite delta whose square overflows is refused too
+            finite = d.shape == (12 + 2 * m,) and math.isfinite(float(d @ d))
+        if not finite:
+            raise ValueError(f"delta must be a finite ({12 + 2 * m},) array, got {d!r}")
         y = self._y
         y[0:3] += d[0:3]
         y[3:7] = _turn_quat(d[3:6], y[3:7])

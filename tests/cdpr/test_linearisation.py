@@ -50,6 +50,8 @@ def test_minimal_coordinates_refuse_bad_input(robot: RobotConfig) -> None:
         p.displace(np.full(p.minimal_dimension, np.nan))
     with pytest.raises(ValueError, match="delta must be a finite"):
         p.displace(np.zeros(3))
+    with pytest.raises(ValueError, match="delta must be a finite"):
+        p.displace(np.full(p.minimal_dimension, 1e200))  # finite, but its rotation is not
     with pytest.raises(ValueError, match="wrench must be a finite"):
         p.add_wrench([1.0, 2.0])
     fem = Plant(load_robot("micarosi").replace(effects={"fem_cable": {"elements": 4}}))
