@@ -82,7 +82,7 @@ class WrenchKalmanNoise:
     wrench_force, wrench_torque : random walk of the external wrench per period (N, N m):
         how fast the filter lets its estimate move (larger: faster, noisier)
     motor_torque : unmodelled motor torque (N m) per period (friction the model lacks)
-    platform_wrench : unmodelled wrench on the platform (N) per period
+    platform_wrench : unmodelled wrench on the platform per period (N and N m alike)
     encoder : encoder noise (rad); ``None``: the quantisation of ``counts_per_rev``
     counts_per_rev : encoder resolution used when ``encoder`` is ``None``
     """
@@ -189,6 +189,11 @@ class WrenchKalmanFilter:
         return self._z[self._N :].copy()
 
     @property
+    def wrench_rows(self) -> slice:
+        """The rows of the wrench in the filter's state (and in :attr:`gain`)."""
+        return slice(self._N, self._N + 6)
+
+    @property
     def deviation(self) -> FloatArray:
         """The estimated state deviation (n,) in the model's minimal coordinates."""
         return self._z[: self.model.n].copy()
@@ -262,9 +267,9 @@ class ModelWrenchObserver:
             lag=lag,
             initial=self.plant.hold_torques,
         )
-        n, N = filters[0].model.n, filters[0]._N
+        n = filters[0].model.n
         self._gx = [f.gain[:n] for f in filters]  # corrections of the model's state
-        self._gw = [f.gain[N:] for f in filters]  # and of the wrench
+        self._gw = [f.gain[f.wrench_rows] for f in filters]  # and of the wrench
         self._E = [f.model.E for f in filters]  # the wrench's effect over a period
         self._rows = filters[0].model.angle_rows
         self._w = np.zeros(6)

@@ -86,8 +86,8 @@ told to this stack, plus per-axis transients scaled by it, holds the push to 0.0
 the payload to 0.043 deg, and ``micarosi_disturbance_observed`` puts a real-time
 disturbance observer into this scenario's loop (a Kalman filter on the drum-cable model,
 :mod:`controllers.wrench_kalman`, 0.1 ms a cycle): it finds the steps within 5 ms with no
-false alarm and, told to this stack, halves the peaks (0.21 deg, 1.8 mm: what telling
-the wrench without a planned transient can give, whose bound is the 0.085 deg of
+false alarm and, told to this stack, lowers the peaks from 0.33 to 0.21 deg and from 8.9
+to 1.8 mm (telling the wrench without a planned transient, whose bound is the 0.085 deg of
 ``micarosi_disturbance_known``). With pushes that rise over
 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts, with
 the plain low-passed stretch tensions). The criterion is kept as the issue states it, so the scenario reports
@@ -327,7 +327,7 @@ def _run(
     statuses: set[str] = set()
     observer = circle_observer(robot, stack) if observed else None
     gate = WrenchGate()
-    estimate, told = np.zeros((n, 6)), np.zeros(n, dtype=bool)
+    estimate, told = np.zeros((n if observed else 0, 6)), np.zeros(n if observed else 0, dtype=bool)
     drv.start()
     drv.activate()
     try:
