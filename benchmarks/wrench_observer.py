@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from cdpr.config import load_robot
-from controllers.wrench_kalman import WrenchGate
+from controllers.wrench_kalman import WrenchStepDetector
 from scenarios.micarosi_disturbance import circle, circle_loop, circle_observer
 
 
@@ -45,13 +45,14 @@ def main() -> None:
         f"observer designed at {len(observer.filters)} poses in {time.perf_counter() - t0:.1f} s", flush=True
     )
     kf = observer.filters[0]
-    gate = WrenchGate()
+    detector = WrenchStepDetector(observer)
     warm = int(round(1.0 / dt))
     t_corr, t_pred, t_stack, t_lin = [], [], [], []
     for k in range(warm + args.cycles):
         meas = drive.read()
         a = time.perf_counter_ns()
-        told = gate(observer.correct(meas.motor_angles))
+        observer.correct(meas.motor_angles)
+        told = detector()
         b = time.perf_counter_ns()
         o = stack.update(meas, circle(k * dt), told)
         c = time.perf_counter_ns()
@@ -71,7 +72,7 @@ def main() -> None:
     base_med, base_p99 = _stats(t_stack)
     print(f"{'per cycle (us)':<38s} {'median':>8s} {'p99':>8s} {'/ stack median':>15s}")
     for name, ts in (
-        ("observer correct + gate", t_corr),
+        ("observer correct + step detector", t_corr),
         ("observer predict (model step)", t_pred),
         ("observer total", total),
         ("linear filter alone", t_lin),

@@ -40,13 +40,15 @@ circle (``micarosi_disturbance_observed``'s gains and noise) the estimate stays 
 and -100.3 N 3, 5 and 10 ms after its onset, the -50 N payload as -38, -59 and -48.9 N;
 a cycle costs about 0.1 ms here (``benchmarks/wrench_observer.py``).
 
-:class:`WrenchGate` decides what a controller is told: the estimate feeds back through
-the stack's tensions into the drums, and where the model's friction is wrong (stiction
-the identification does not see) that loop has gain at the sampling rate -- told every
-cycle unfiltered the MiCaRoSi's loop oscillated and diverged within 1.5 s (measured).  As
-in disturbance-observer design (the "Q-filter" of Ohnishi's observer; Sariyildiz &
-Ohnishi, IEEE Trans. Ind. Electron. 62 (2015)), the estimate is low-passed before it is
-fed back, and it is fed back only while a wrench is confirmed above the estimate's floor.
+:class:`WrenchStepDetector` decides what a controller is told.  The estimate feeds back
+through the stack's tensions into the drums, and where the model's friction is wrong
+(stiction the identification does not see) that loop has gain at the sampling rate:
+told every cycle unfiltered, the MiCaRoSi's loop oscillated and diverged within 1.5 s
+(measured).  As in disturbance-observer design (the "Q-filter" of Ohnishi's observer;
+Sariyildiz & Ohnishi, IEEE Trans. Ind. Electron. 62 (2015)) the told force follows the
+estimate slowly, and steps -- which the Kalman estimate takes 5 ms or more to follow --
+are found by a generalised-likelihood-ratio test on the innovations 2--3 ms after their
+onset and told at once.
 """
 
 from __future__ import annotations
@@ -202,6 +204,28 @@ class WrenchKalmanFilter:
         """Back to the operating point, no wrench."""
         self._z[:] = 0.0
 
+    def step_signature(self, samples: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """What this filter sees of a unit force step (x, y, z, 1 N each, from the period
+        before the first sample that shows it), over ``samples`` samples: the innovations
+        (samples, m, 3) rad per N, and after each correction what it has not yet taken in:
+        the state error (samples, n, 3) and the wrench error (samples, 6, 3), per N.
+        The signatures of the generalised-likelihood-ratio test (:class:`WrenchStepDetector`)."""
+        if samples < 1:
+            raise ValueError(f"samples must be >= 1, got {samples}")
+        m, n, N = self.model.m, self.model.n, self._N
+        nu, dx, dw = np.zeros((samples, m, 3)), np.zeros((samples, n, 3)), np.zeros((samples, 6, 3))
+        for a in range(3):
+            truth, z = np.zeros(N + 6), np.zeros(N + 6)
+            truth[N + a] = 1.0  # the wrench is a state of the model: constant from the onset
+            for j in range(samples):
+                truth = self.F @ truth
+                prior = self.F @ z
+                nu[j, :, a] = self.H @ truth - self.H @ prior
+                z = prior + self.gain @ nu[j, :, a]
+                dx[j, :, a] = (truth - z)[:n]
+                dw[j, :, a] = (truth - z)[N:]
+        return nu, dx, dw
+
     def correct(self, angles: npt.ArrayLike) -> FloatArray:
         """Correct with the motor angles' deviation ``angles`` (m,) rad from the operating
         point; returns the wrench estimate (6,).  A non-finite sample is skipped (the
@@ -275,6 +299,28 @@ class ModelWrenchObserver:
         self._w = np.zeros(6)
         self._pending = np.zeros(6)  # the wrench the model's last period did not see yet
         self.active = 0  # index of the filter in use
+        #: (m,) rad, the innovation of the last :meth:`correct` (zero when it skipped a sample)
+        self.innovation = np.zeros(self.plant.params.m)
+        self._signatures: dict[tuple[int, int], tuple[FloatArray, FloatArray, FloatArray]] = {}
+
+    def signature(self, samples: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """:meth:`WrenchKalmanFilter.step_signature` of the filter in use (cached)."""
+        key = (self.active, samples)
+        if key not in self._signatures:
+            self._signatures[key] = self.filters[self.active].step_signature(samples)
+        return self._signatures[key]
+
+    def jump(self, force: npt.ArrayLike, samples: int) -> None:
+        """Take in a force step ``force`` (3,) N found ``samples`` samples after its onset
+        (a :class:`WrenchStepDetector`'s): the part of the step's effect on the state and
+        on the wrench estimate that the corrections since the onset have not taken in
+        (Willsky & Jones's update after a detected jump)."""
+        f = np.asarray(force, dtype=float)
+        if f.shape != (3,) or not np.all(np.isfinite(f)):
+            raise ValueError(f"force must be a finite (3,) force (N), got {force!r}")
+        _, dx, dw = self.signature(samples)
+        self.plant.displace(dx[samples - 1] @ f)
+        self._w = self._w + dw[samples - 1] @ f
 
     @property
     def wrench(self) -> FloatArray:
@@ -301,6 +347,9 @@ class ModelWrenchObserver:
             nu = y - theta - shift[self._rows]
             shift = shift + self._gx[j] @ nu
             self._w = self._w + self._gw[j] @ nu
+            self.innovation = nu
+        else:
+            self.innovation = np.zeros(m)
         self.plant.displace(shift)
         return self.wrench
 
@@ -352,52 +401,93 @@ def scheduled_observer(
     return ModelWrenchObserver(filters, P, model, dead_time, lag)
 
 
-@dataclass
-class WrenchGate:
-    """What of a wrench estimate a controller is told; see the module docstring.
+class WrenchStepDetector:
+    """What of the observer's estimate a controller is told: the force, in steps found by a
+    generalised-likelihood-ratio test (Willsky & Jones, IEEE Trans. Autom. Control 21
+    (1976)) on the observer's innovations, then followed slowly; see the module docstring.
 
-    Each call takes the estimate (6,) and returns the wrench to tell, or ``None``.  The
-    force (and, unless ``force_only``, the moment) is low-passed, ``w += smoothing (w_hat -
-    w)`` per cycle (0.5: a time constant of 1.4 periods), and told only while an event is
-    confirmed: from ``confirm`` consecutive cycles with the estimated force above ``on``
-    (N) until ``release`` consecutive cycles below ``off`` (N).  ``on`` belongs above the
-    estimate's floor without a wrench (on the MiCaRoSi's circle up to 10.1 N over a lap,
-    11.5 N over ``micarosi_disturbance_observed``'s 160 s, measured).
+    Each cycle, after :meth:`ModelWrenchObserver.correct`, call it: for an onset ``L`` =
+    1 .. ``longest`` samples ago it fits the force step whose signature
+    (:meth:`ModelWrenchObserver.signature`) best explains the last ``L`` innovations,
+    ``f = argmin sum |nu_i - S_i f|^2``, and the energy it explains, ``(|nu|^2 - |nu -
+    S f|^2) / (m sigma^2)`` (``sigma = floor`` encoder counts).  The onset that explains
+    most wins; a step is declared when that onset is at least ``shortest`` samples back,
+    its force exceeds ``on`` (N) and its energy ``statistic``.  Then the observer takes it
+    in (:meth:`ModelWrenchObserver.jump`), the told force jumps by it, and no step is
+    declared for ``refractory`` cycles (the model's mismatch after a jump looks like a
+    second step: with 20 cycles the +100 N push was declared twice, the second time 106 N
+    the wrong way, and turned the platform by 0.43 deg; measured).  Between steps the told
+    force follows the observer's estimate by ``tracking`` per cycle (0.05: 20 ms), a slow
+    Q-filter that keeps the feedback loop stable.
+
+    Measured on ``micarosi_disturbance_observed``'s 160 s: the six steps (the payload on and
+    off, each push on and off) were declared 2 or 3 ms after their onset within 2--14 N of
+    the true force, and nothing else was; energies 5.2--18.6.
     """
 
-    on: float = 30.0
-    off: float = 15.0
-    confirm: int = 2
-    release: int = 50
-    smoothing: float = 0.5
-    force_only: bool = True
+    def __init__(
+        self, observer: ModelWrenchObserver, on: float = 25.0, statistic: float = 4.0, floor: float = 5.0,
+        shortest: int = 2, longest: int = 4, refractory: int = 100, tracking: float = 0.05,
+        deadband: float = 15.0, counts_per_rev: int = 2**20,
+    ) -> None:  # fmt: skip
+        if not (math.isfinite(on) and on > 0 and math.isfinite(statistic) and statistic > 0):
+            raise ValueError(f"on (N) and statistic must be finite and > 0, got {on}, {statistic}")
+        if not (math.isfinite(floor) and floor > 0 and counts_per_rev > 0):
+            raise ValueError(f"floor (counts) and counts_per_rev must be > 0, got {floor}, {counts_per_rev}")
+        if not 1 <= shortest <= longest:
+            raise ValueError(f"need 1 <= shortest <= longest samples, got {shortest}, {longest}")
+        if refractory < 0 or not (0 <= tracking <= 1):
+            raise ValueError(f"refractory >= 0 cycles and tracking in [0, 1], got {refractory}, {tracking}")
+        self.observer = observer
+        self.on, self.statistic, self.shortest, self.longest = on, statistic, shortest, longest
+        self.refractory, self.tracking = refractory, tracking
+        if not (math.isfinite(deadband) and deadband >= 0):
+            raise ValueError(f"deadband must be a finite force >= 0 (N), got {deadband}")
+        self.deadband = deadband
+        self._scale = observer.plant.params.m * (floor * 2.0 * math.pi / counts_per_rev) ** 2
+        self._history: list[FloatArray] = []
+        self._level = np.zeros(3)
+        self._cycle = 0
+        self._quiet = 0  # cycles left without a declaration
+        self._fits: dict[tuple[int, int], tuple[FloatArray, FloatArray]] = {}
+        #: (cycle, samples after the onset, force (3,) N) of every step declared; cycles count the calls
+        self.steps: list[tuple[int, int, np.ndarray]] = []
 
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.on) and math.isfinite(self.off) and 0 <= self.off <= self.on):
-            raise ValueError(f"0 <= off <= on (N) expected, got off={self.off}, on={self.on}")
-        if self.confirm < 1 or self.release < 1:
-            raise ValueError(f"confirm and release must be >= 1 cycle, got {self.confirm}, {self.release}")
-        if not (0 < self.smoothing <= 1):
-            raise ValueError(f"smoothing must be in (0, 1], got {self.smoothing}")
-        self._w: FloatArray | None = None
-        self._count = 0
-        self.active = False
+    def _fit(self, filter_index: int, samples: int) -> tuple[FloatArray, FloatArray]:
+        """The stacked signature (samples m, 3) of the filter in use and its pseudo-inverse (cached)."""
+        key = (filter_index, samples)
+        if key not in self._fits:
+            S = self.observer.signature(samples)[0].reshape(-1, 3)
+            self._fits[key] = (S, np.asarray(np.linalg.pinv(S), dtype=float))
+        return self._fits[key]
 
-    def __call__(self, estimate: npt.ArrayLike) -> FloatArray | None:
-        w = np.array(estimate, dtype=float)
-        if w.shape != (6,) or not math.isfinite(float(w @ w)):
-            return self.wrench if self.active else None  # a bad estimate changes nothing
-        if self.force_only:
-            w[3:] = 0.0
-        self._w = w if self._w is None else self._w + self.smoothing * (w - self._w)
-        force = math.sqrt(float(self._w[:3] @ self._w[:3]))
-        above = force > self.on if not self.active else force < self.off
-        self._count = self._count + 1 if above else 0
-        if self._count >= (self.release if self.active else self.confirm):
-            self.active, self._count = not self.active, 0
-        return self.wrench if self.active else None
-
-    @property
-    def wrench(self) -> FloatArray:
-        """The low-passed estimate (6,), told or not."""
-        return np.zeros(6) if self._w is None else self._w.copy()
+    def __call__(self) -> FloatArray:
+        """The wrench (6,) to tell the controller this cycle (force only, moments zero)."""
+        obs = self.observer
+        self._history = [*self._history[-(self.longest - 1) :], obs.innovation.copy()]
+        if self._quiet > 0:
+            self._quiet -= 1
+        else:
+            best: tuple[float, int, np.ndarray] | None = None
+            for L in range(1, len(self._history) + 1):
+                S, S_pinv = self._fit(obs.active, L)
+                nu = np.concatenate(self._history[-L:])
+                f = S_pinv @ nu
+                r = nu - S @ f
+                energy = float(nu @ nu - r @ r) / self._scale
+                if best is None or energy > best[0]:
+                    best = (energy, L, f)
+            assert best is not None
+            energy, L, f = best
+            if L >= self.shortest and energy > self.statistic and math.sqrt(float(f @ f)) > self.on:
+                obs.jump(f, L)
+                self._level = self._level + f
+                self.steps.append((self._cycle, L, f))
+                self._history = []
+                self._quiet = self.refractory
+        target = obs.wrench[:3]
+        if float(target @ target) < self.deadband**2:
+            target = np.zeros(3)  # the floor is not told
+        self._level = self._level + self.tracking * (target - self._level)
+        self._cycle += 1
+        return np.concatenate([self._level, np.zeros(3)])

@@ -85,9 +85,9 @@ finds both steps in the encoders 2 ms after their onset, and ``micarosi_detected
 told to this stack, plus per-axis transients scaled by it, holds the push to 0.022 deg and
 the payload to 0.043 deg, and ``micarosi_disturbance_observed`` puts a real-time
 disturbance observer into this scenario's loop (a Kalman filter on the drum-cable model,
-:mod:`controllers.wrench_kalman`, 0.1 ms a cycle): it finds the steps within 5 ms with no
-false alarm and, told to this stack, lowers the peaks from 0.33 to 0.21 deg and from 8.9
-to 1.8 mm (telling the wrench without a planned transient, whose bound is the 0.085 deg of
+:mod:`controllers.wrench_kalman`, 0.1 ms a cycle): it finds the steps within 3 ms with no
+false alarm and, told to this stack, lowers the peaks from 0.33 to 0.14 deg and from 8.9
+to 1.6 mm (telling the wrench without a planned transient, whose bound is the 0.085 deg of
 ``micarosi_disturbance_known``). With pushes that rise over
 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts, with
 the plain low-passed stretch tensions). The criterion is kept as the issue states it, so the scenario reports
@@ -100,14 +100,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
 from cdpr.config import RobotConfig
 from cdpr.signals import AxisMode
 from cdpr.types import FloatArray
 from controllers.smc import ASTSMCGains
 from controllers.stack import Stack, StackGains, TrajectoryPoint
-from controllers.wrench_kalman import ModelWrenchObserver, WrenchGate, WrenchKalmanNoise, scheduled_observer
+from controllers.wrench_kalman import (
+    ModelWrenchObserver,
+    WrenchKalmanNoise,
+    WrenchStepDetector,
+    scheduled_observer,
+)
 from drivers.base import Drive
 from drivers.factory import DriveSpec, make_drive, simulated_plant
 from scenarios.runner import ScenarioResult, register
@@ -254,14 +258,18 @@ def run_observed(
     robot: RobotConfig, seed: int = 0, out: Path | None = None, drive: str | DriveSpec | None = None
 ) -> ScenarioResult:
     """:func:`run` with the stack told what :func:`circle_observer` estimates from the
-    encoders, through a :class:`~controllers.wrench_kalman.WrenchGate` (low-passed, and only
-    while a wrench is confirmed): a real-time disturbance observer in the loop, instead of
-    the ideal one of ``micarosi_disturbance_known``.  The same metrics and criterion, and
-    ``observer_floor_N`` (the largest estimated force from 1 s on outside the events and the
-    0.2 s after each), ``false_alarms`` (gate openings outside the events),
-    ``detected_after_ms`` (the longest time from an event's start to the first cycle told).
-    Measured: 0.206 deg and 1.8 mm at most (0.333 deg and 8.9 mm told nothing, 0.085 deg
-    told every wrench exactly), the floor 11.5 N, no false alarm, each step told within 5 ms."""
+    encoders, through a :class:`~controllers.wrench_kalman.WrenchStepDetector` (steps found
+    by a likelihood-ratio test on the innovations and told at once, the rest followed
+    slowly): a real-time disturbance observer in the loop, instead of the ideal one of
+    ``micarosi_disturbance_known``.  The same metrics and criterion, and
+    ``observer_floor_N`` (the largest estimated force from 1 s on outside the events and
+    the 0.2 s after each), ``declared_steps``, ``false_alarms`` (steps declared more than
+    20 ms after any start or end of an event), ``detected_after_ms`` (the longest time from
+    an event's start or end to its step's declaration).  Measured: 0.142 deg and 1.6 mm at
+    most (0.333 deg and 8.9 mm told nothing, 0.085 deg and 1.0 mm told every wrench at its
+    onset), the six steps declared 2-3 ms after their onsets, no false alarm, the floor
+    11.3 N.  Telling the Kalman estimate itself (low-passed, while it stayed above 30 N)
+    gave 0.206 deg: it takes 5 ms and more to follow a step (measured)."""
     return _run(robot, seed, out, drive, known=False, observed=True)
 
 
@@ -271,8 +279,8 @@ TORQUE_PATH = (TORQUE_DEAD_TIME, LAG)
 OBSERVER_POSES = 16
 #: The observer's noise: an unmodelled motor torque of 3 mN m per period (a third of the
 #: Coulomb level).  1 and 2 mN m give the same peaks here (0.211 and 0.215 deg) with a higher
-#: floor (21 and 15 N against 11.5 N); with 1 mN m told unsmoothed (no gate), the loop lost
-#: its stability in the +100 N push; 10 mN m told the pushes 1 ms later (all measured).
+#: floor (21 and 15 N against 11.5 N), telling the low-passed estimate; with 1 mN m told
+#: unfiltered, the loop lost its stability in the +100 N push (all measured).
 OBSERVER_NOISE = WrenchKalmanNoise(motor_torque=3e-3)
 #: The observer's estimate is told to the stack from this time on (s): before it, the drives'
 #: switch from holding to torque mode (its first period's torque) is not in the model.
@@ -326,18 +334,17 @@ def _run(
     fmin, fmax = np.full(n, np.inf), np.full(n, -np.inf)
     statuses: set[str] = set()
     observer = circle_observer(robot, stack) if observed else None
-    gate = WrenchGate()
-    estimate, told = np.zeros((n if observed else 0, 6)), np.zeros(n if observed else 0, dtype=bool)
+    detector = WrenchStepDetector(observer) if observer is not None else None
+    estimate = np.zeros((n if observed else 0, 6))
     drv.start()
     drv.activate()
     try:
         for k in range(n):
             meas = drv.read()
             tell = known_wrench(T[k]) if known else None
-            if observer is not None:
+            if observer is not None and detector is not None:
                 estimate[k] = observer.correct(meas.motor_angles)
-                tell = gate(estimate[k]) if T[k] >= OBSERVER_FROM_S else None
-                told[k] = tell is not None
+                tell = detector() if T[k] >= OBSERVER_FROM_S else None
             o = stack.update(meas, circle(T[k]), tell)
             statuses.add(o.status)
             drv.write(o.command)
@@ -360,7 +367,7 @@ def _run(
         fmin[:n_run],
         fmax[:n_run],
     )
-    estimate, told = estimate[:n_run], told[:n_run]
+    estimate = estimate[:n_run]
     ref = circle_poses(T + dt)  # the pose after each cycle's command
     pos_err = np.linalg.norm(true_pose[:, :3] - ref[:, :3], axis=1)
     rot_err = _angle_deg(true_pose[:, 3:])
@@ -390,8 +397,9 @@ def _run(
         "simulated_s": float(n_run * dt),
         "cycles_not_ok": float(len(statuses - {"ok"})),
     }
-    if observed:
-        metrics.update(_observer_metrics(T, estimate, told))
+    if detector is not None:
+        first = int(round(OBSERVER_FROM_S / dt))  # the detector's first call
+        metrics.update(_observer_metrics(T, estimate, [T[first + c] for c, _, _ in detector.steps]))
     passed = (
         n_run == n
         and metrics["max_pos_error_m"] <= 0.01
@@ -410,22 +418,25 @@ def _run(
     )  # fmt: skip
 
 
-def _observer_metrics(T: np.ndarray, estimate: np.ndarray, told: npt.NDArray[np.bool_]) -> dict[str, float]:
-    """``observer_floor_N``, ``false_alarms`` and ``detected_after_ms`` of :func:`run_observed`."""
+def _observer_metrics(T: np.ndarray, estimate: np.ndarray, declared: list[float]) -> dict[str, float]:
+    """``observer_floor_N``, ``false_alarms``, ``detected_after_ms`` and ``declared_steps`` of
+    :func:`run_observed`; ``declared`` are the times (s) of the detector's steps."""
     quiet = T >= OBSERVER_FROM_S
-    inside = np.zeros(T.shape[0], dtype=bool)
     for e in EVENTS:
         quiet &= ~((T >= e["start"]) & (T < e["end"] + 0.2))
-        inside |= (T >= e["start"]) & (T < e["end"] + 0.2)
-    opened = np.flatnonzero(np.diff(told.astype(int)) == 1) + 1
-    late = []
-    for e in EVENTS:
-        after = np.flatnonzero(told & (T >= e["start"]) & (T < e["end"]))
-        late.append(round((T[after[0]] - e["start"]) * 1e3, 6) if after.size else math.inf)
+    edges = [edge for e in EVENTS for edge in (e["start"], e["end"])]
+    late, false = [], 0
+    for t in declared:
+        near = [t - edge for edge in edges if 0.0 <= t - edge < 0.02]
+        false += not near
+    for edge in edges:
+        after = [t - edge for t in declared if 0.0 <= t - edge < 0.02]
+        late.append(round(min(after) * 1e3, 6) if after else math.inf)
     return {
         "observer_floor_N": _peak(np.linalg.norm(estimate[quiet, :3], axis=1)),
-        "false_alarms": float(np.count_nonzero(~inside[opened])),
+        "false_alarms": float(false),
         "detected_after_ms": float(max(late)),
+        "declared_steps": float(len(declared)),
     }
 
 

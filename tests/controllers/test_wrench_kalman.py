@@ -1,6 +1,6 @@
 """Tests for controllers.wrench_kalman: the torque path, the Kalman wrench estimate on the
 linear model and on the simulated MiCaRoSi, the model-based observer along the circle,
-and the gate that decides what the stack is told."""
+and the step detector that decides what the stack is told."""
 
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ from cdpr.plant import CommandChannel, Plant
 from cdpr.signals import AxisMode, Command
 from controllers.stack import Stack
 from controllers.wrench_kalman import (
-    WrenchGate,
     WrenchKalmanFilter,
     WrenchKalmanNoise,
+    WrenchStepDetector,
     dead_periods,
     torque_path,
 )
@@ -192,18 +192,41 @@ def test_bad_samples_and_commands(start: tuple[np.ndarray, np.ndarray, PeriodMod
         WrenchKalmanNoise(encoder=math.nan)
 
 
-def test_gate_tells_only_a_confirmed_wrench_low_passed() -> None:
-    g = WrenchGate(on=30.0, off=15.0, confirm=2, release=3, smoothing=0.5)
-    assert g([0, 0, 20.0, 0, 0, 0]) is None  # under the threshold
-    assert g([0, 0, 80.0, 1.0, 0, 0]) is None  # low-passed 50 N: the first cycle above
-    told = g([0, 0, 80.0, 1.0, 0, 0])  # 65 N: confirmed
-    assert told is not None and told[2] == pytest.approx(65.0) and not told[3:].any()  # force only
-    assert g([math.nan] * 6) is not None  # a bad estimate changes nothing
-    for _ in range(4):
-        told = g(np.zeros(6))
-    assert told is not None  # 4 cycles: the low-passed force is under 15 N only since the 2nd
-    assert g(np.zeros(6)) is None  # third cycle below: released
-    with pytest.raises(ValueError, match="off <= on"):
-        WrenchGate(on=10.0, off=20.0)
-    with pytest.raises(ValueError, match="smoothing"):
-        WrenchGate(smoothing=0.0)
+def test_step_detector_declares_a_step_from_its_signature(start) -> None:
+    """Innovations that are exactly a 100 N step's signature: declared two samples after the
+    onset with that force (the least-squares fit of the likelihood-ratio test is exact),
+    the told force jumps by it, the observer takes it in; a 10 N step is not declared, nor
+    a second step within the refractory cycles."""
+    drive, stack = circle_loop(ROBOT, {"events": []}, 0)
+    obs = circle_observer(ROBOT, stack)
+    det = WrenchStepDetector(obs, refractory=10)
+    sig = obs.signature(2)[0]
+    quiet = det()
+    assert not quiet.any()
+    force = np.array([-100.0, 5.0, -10.0])
+    w_before = obs.wrench
+    told = None
+    for j in range(2):
+        obs.innovation = sig[j] @ force
+        told = det()
+    assert len(det.steps) == 1
+    cycle, samples, found = det.steps[0]
+    assert (cycle, samples) == (2, 2)
+    np.testing.assert_allclose(found, force, atol=1e-6)
+    assert told is not None and told[0] < -95.0 and not told[3:].any()
+    assert np.linalg.norm(obs.wrench[:3] - w_before[:3] - force) < 0.5 * np.linalg.norm(force)  # taken in
+    for _ in range(3):  # within the refractory cycles: not declared again
+        obs.innovation = sig[0] @ force
+        det()
+    assert len(det.steps) == 1
+    small = WrenchStepDetector(obs)
+    for j in range(2):
+        obs.innovation = sig[j] @ np.array([10.0, 0.0, 0.0])
+        small()
+    assert small.steps == []
+    with pytest.raises(ValueError, match="shortest <= longest"):
+        WrenchStepDetector(obs, shortest=3, longest=2)
+    with pytest.raises(ValueError, match="statistic"):
+        WrenchStepDetector(obs, statistic=math.nan)
+    with pytest.raises(ValueError, match="force must be a finite"):
+        obs.jump([1.0, 2.0], 2)

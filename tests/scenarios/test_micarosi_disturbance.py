@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from cdpr.config import load_robot
-from controllers.wrench_kalman import WrenchGate
+from controllers.wrench_kalman import WrenchStepDetector
 from drivers.factory import simulated_plant
 from scenarios.micarosi_disturbance import (
     EVENTS,
@@ -40,34 +40,34 @@ def test_known_wrench_follows_the_event_table():
     assert known_wrench(154.9999)[0] == pytest.approx(100.0) and known_wrench(155.0)[0] == 0.0
 
 
-def _push_run(tell: bool) -> tuple[float, int | None]:
+def _push_run(tell: bool) -> tuple[float, list[int]]:
     """The scenario's loop with a -100 N push at 2 s: the peak rotation (deg) over the 0.5 s
-    after it, and the first cycle the gate told the stack (``None``: never), observer on."""
+    after it, and the cycles at which the step detector declared steps, observer on."""
     dt = ROBOT.sample_times.control
     drive, stack = circle_loop(
         ROBOT, {"events": [{"start": 2.0, "end": 9.0, "wrench": [-100.0, 0, 0, 0, 0, 0]}]}, 0
     )
-    obs, gate, plant = circle_observer(ROBOT, stack), WrenchGate(), simulated_plant(drive)
-    first, peak = None, 0.0
+    obs, plant = circle_observer(ROBOT, stack), simulated_plant(drive)
+    det = WrenchStepDetector(obs)
+    first, peak = int(round(OBSERVER_FROM_S / dt)), 0.0
     for k in range(2500):
         meas = drive.read()
-        estimate = obs.correct(meas.motor_angles)
-        told = gate(estimate) if k * dt >= OBSERVER_FROM_S else None
-        if told is not None and first is None:
-            first = k
+        obs.correct(meas.motor_angles)
+        told = det() if k >= first else None
         o = stack.update(meas, circle(k * dt), told if tell else None)
         drive.write(o.command)
         obs.predict(o.command.setpoints)
         if k >= 2000:
             peak = max(peak, float(_angle_deg(plant.state.pose[None, 3:])[0]))
-    return peak, first
+    return peak, [first + c for c, _, _ in det.steps]
 
 
-def test_the_observer_told_through_its_gate_about_halves_what_a_push_turns():
-    """``micarosi_disturbance_observed`` in a 2.5 s excerpt: the gate opens 3-6 ms after the
-    push (never before it), and told, the stack lets the platform turn by little more than
-    half as much (0.112 against 0.242 deg, measured)."""
-    untold, first = _push_run(tell=False)
-    told, first_told = _push_run(tell=True)
-    assert first is not None and 2003 <= first <= 2006 and first_told == first
-    assert told < 0.55 * untold
+def test_the_observer_told_through_its_step_detector_cuts_what_a_push_turns():
+    """``micarosi_disturbance_observed`` in a 2.5 s excerpt: the push is declared once, 2 or
+    3 ms after its onset (the sample at cycle 2000 is the last before it), and told, the
+    stack lets the platform turn by well under half of what it turns untold (0.073 against
+    0.242 deg, measured)."""
+    untold, declared = _push_run(tell=False)
+    told, declared_told = _push_run(tell=True)
+    assert len(declared) == 1 and 2002 <= declared[0] <= 2003 and declared_told == declared
+    assert told < 0.4 * untold
