@@ -418,7 +418,10 @@ class WrenchStepDetector:
     second step: with 20 cycles the +100 N push was declared twice, the second time 106 N
     the wrong way, and turned the platform by 0.43 deg; measured).  Between steps the told
     force follows the observer's estimate by ``tracking`` per cycle (0.05: 20 ms), a slow
-    Q-filter that keeps the feedback loop stable.
+    Q-filter that keeps the feedback loop stable, and an estimate under ``deadband`` (N) is
+    taken as zero: told, the floor raised the circle's orientation error away from the
+    events from 0.0062 to 0.0098 deg (measured).  ``floor`` (5 counts) is a margin over
+    the quiet innovations' ~2 counts per encoder (5.4 counts over the eight, measured).
 
     Measured on ``micarosi_disturbance_observed``'s 160 s: the six steps (the payload on and
     off, each push on and off) were declared 2 or 3 ms after their onset within 2--14 N of
@@ -464,7 +467,7 @@ class WrenchStepDetector:
     def __call__(self) -> FloatArray:
         """The wrench (6,) to tell the controller this cycle (force only, moments zero)."""
         obs = self.observer
-        self._history = [*self._history[-(self.longest - 1) :], obs.innovation.copy()]
+        self._history = [*self._history, obs.innovation.copy()][-self.longest :]
         if self._quiet > 0:
             self._quiet -= 1
         else:
