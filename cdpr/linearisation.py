@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -140,25 +141,26 @@ def linearise_period(
 
     nominal = end()
 
-    def column(size: int, eps: float, j: int, kind: str) -> FloatArray:
-        e = np.zeros(size)
-        e[j] = eps
-        args = {kind: e}
-        minus = {kind: -e}
-        return (end(**args).deviation(nominal) - end(**minus).deviation(nominal)) / (2.0 * eps)
+    def tension_at(dx: FloatArray) -> FloatArray:
+        p = copy.deepcopy(base)
+        p.displace(dx)
+        return p.state.tension
 
-    A = np.column_stack([column(n, EPS_STATE, j, "dx") for j in range(n)])
-    B = np.column_stack([column(m, EPS_TORQUE, j, "dtau") for j in range(m)])
-    E = np.column_stack([column(6, EPS_WRENCH, j, "w") for j in range(6)])
-    C = np.empty((m, n))
-    for j in range(n):
-        up, down = copy.deepcopy(base), copy.deepcopy(base)
-        e = np.zeros(n)
-        e[j] = EPS_STATE
-        up.displace(e)
-        down.displace(-e)
-        C[:, j] = (up.state.tension - down.state.tension) / (2.0 * EPS_STATE)
+    A = _central(lambda e: end(dx=e).deviation(nominal), n, EPS_STATE)
+    B = _central(lambda e: end(dtau=e).deviation(nominal), m, EPS_TORQUE)
+    E = _central(lambda e: end(w=e).deviation(nominal), 6, EPS_WRENCH)
+    C = _central(tension_at, n, EPS_STATE)
     return PeriodModel(
         A=A, B=B, E=E, C_tension=C, drift=nominal.deviation(base), torque=tau.copy(),
         tension=base.state.tension, period=T,
     )  # fmt: skip
+
+
+def _central(f: Callable[[FloatArray], FloatArray], size: int, eps: float) -> FloatArray:
+    """Central differences of ``f`` at 0: the columns ``(f(eps e_j) - f(-eps e_j)) / (2 eps)``."""
+    cols = []
+    for j in range(size):
+        e = np.zeros(size)
+        e[j] = eps
+        cols.append((f(e) - f(-e)) / (2.0 * eps))
+    return np.column_stack(cols)

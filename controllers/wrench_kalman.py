@@ -86,7 +86,8 @@ class WrenchKalmanNoise:
     motor_torque : unmodelled motor torque (N m) per period (friction the model lacks)
     platform_wrench : unmodelled wrench on the platform per period (N and N m alike)
     encoder : encoder noise (rad); ``None``: the quantisation of ``counts_per_rev``
-    counts_per_rev : encoder resolution used when ``encoder`` is ``None``
+    counts_per_rev : encoder resolution: the quantisation when ``encoder`` is ``None``, and
+        the count in which :class:`WrenchStepDetector` states its floor
     """
 
     wrench_force: float = 5.0
@@ -103,8 +104,8 @@ class WrenchKalmanNoise:
                 raise ValueError(f"{name}: a finite standard deviation > 0 expected, got {v}")
         if self.encoder is not None and not (math.isfinite(self.encoder) and self.encoder > 0):
             raise ValueError(f"encoder: a finite standard deviation > 0 (rad) expected, got {self.encoder}")
-        if self.encoder is None and self.counts_per_rev <= 0:
-            raise ValueError(f"counts_per_rev must be > 0 when encoder is None, got {self.counts_per_rev}")
+        if self.counts_per_rev <= 0:
+            raise ValueError(f"counts_per_rev must be > 0, got {self.counts_per_rev}")
 
     @property
     def encoder_std(self) -> float:
@@ -410,8 +411,9 @@ class WrenchStepDetector:
     1 .. ``longest`` samples ago it fits the force step whose signature
     (:meth:`ModelWrenchObserver.signature`) best explains the last ``L`` innovations,
     ``f = argmin sum |nu_i - S_i f|^2``, and the energy it explains, ``(|nu|^2 - |nu -
-    S f|^2) / (m sigma^2)`` (``sigma = floor`` encoder counts).  The onset that explains
-    most wins; a step is declared when that onset is at least ``shortest`` samples back,
+    S f|^2) / (m sigma^2)`` (``sigma = floor`` encoder counts of the filters'
+    ``noise.counts_per_rev``).  The onset that explains most wins; a step is declared when
+    that onset is at least ``shortest`` samples back,
     its force exceeds ``on`` (N) and its energy ``statistic``.  Then the observer takes it
     in (:meth:`ModelWrenchObserver.jump`), the told force jumps by it, and no step is
     declared for ``refractory`` cycles (the model's mismatch after a jump looks like a
@@ -431,12 +433,12 @@ class WrenchStepDetector:
     def __init__(
         self, observer: ModelWrenchObserver, on: float = 25.0, statistic: float = 4.0, floor: float = 5.0,
         shortest: int = 2, longest: int = 4, refractory: int = 100, tracking: float = 0.05,
-        deadband: float = 15.0, counts_per_rev: int = 2**20,
+        deadband: float = 15.0,
     ) -> None:  # fmt: skip
         if not (math.isfinite(on) and on > 0 and math.isfinite(statistic) and statistic > 0):
             raise ValueError(f"on (N) and statistic must be finite and > 0, got {on}, {statistic}")
-        if not (math.isfinite(floor) and floor > 0 and counts_per_rev > 0):
-            raise ValueError(f"floor (counts) and counts_per_rev must be > 0, got {floor}, {counts_per_rev}")
+        if not (math.isfinite(floor) and floor > 0):
+            raise ValueError(f"floor must be a finite number of encoder counts > 0, got {floor}")
         if not 1 <= shortest <= longest:
             raise ValueError(f"need 1 <= shortest <= longest samples, got {shortest}, {longest}")
         if refractory < 0 or not (0 <= tracking <= 1):
@@ -447,7 +449,8 @@ class WrenchStepDetector:
         if not (math.isfinite(deadband) and deadband >= 0):
             raise ValueError(f"deadband must be a finite force >= 0 (N), got {deadband}")
         self.deadband = deadband
-        self._scale = observer.plant.params.m * (floor * 2.0 * math.pi / counts_per_rev) ** 2
+        count = 2.0 * math.pi / observer.filters[0].noise.counts_per_rev  # rad per encoder count
+        self._scale = observer.plant.params.m * (floor * count) ** 2
         self._history: list[FloatArray] = []
         self._level = np.zeros(3)
         self._cycle = 0
