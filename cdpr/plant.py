@@ -1678,6 +1678,11 @@ class CommandChannel:
         self._y = self.alpha * self._y + (1.0 - self.alpha) * x
         return self._y.copy()
 
+    @property
+    def output(self) -> FloatArray:
+        """The last output (m,): what the path delivers until the next call."""
+        return self._y.copy()
+
 
 class CommandChannelBank:
     """``m`` independent :class:`CommandChannel` rows of ``width`` signals, stepped together.

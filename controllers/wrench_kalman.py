@@ -324,6 +324,11 @@ class ModelWrenchObserver:
         self._w = self._w + dw[samples - 1] @ f
 
     @property
+    def torque(self) -> FloatArray:
+        """The motor torques (m,) N m the model's last period was under (after the torque path)."""
+        return self._channel.output
+
+    @property
     def wrench(self) -> FloatArray:
         """The wrench estimate (6,) N, N m."""
         return self._w.copy()

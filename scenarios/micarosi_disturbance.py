@@ -88,7 +88,11 @@ disturbance observer into this scenario's loop (a Kalman filter on the drum-cabl
 :mod:`controllers.wrench_kalman`, 0.1 ms a cycle): it finds the steps within 3 ms with no
 false alarm and, told to this stack, lowers the peaks from 0.33 to 0.14 deg and from 8.9
 to 1.6 mm (telling the wrench without a planned transient, whose bound is the 0.085 deg of
-``micarosi_disturbance_known``). With pushes that rise over
+``micarosi_disturbance_known``), and ``micarosi_disturbance_planned`` adds, at each declared
+step, a torque transient planned on the observer's model linearised where the robot is, as a
+QP with tension bounds (:mod:`controllers.transient_plan`), the stack handed the
+measurement less the plan's prediction while it acts: 0.069 deg and 1.0 mm at most, the
+edges at 0.02-0.07 deg (the planning takes up to 0.09 s, not yet real time). With pushes that rise over
 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts, with
 the plain low-passed stretch tensions). The criterion is kept as the issue states it, so the scenario reports
 ``passed: false`` on orientation."""
@@ -96,6 +100,7 @@ the plain low-passed stretch tensions). The criterion is kept as the issue state
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -106,6 +111,7 @@ from cdpr.signals import AxisMode
 from cdpr.types import FloatArray
 from controllers.smc import ASTSMCGains
 from controllers.stack import Stack, StackGains, TrajectoryPoint
+from controllers.transient_plan import StepTransientPlanner, TransientPlan
 from controllers.wrench_kalman import (
     ModelWrenchObserver,
     WrenchKalmanNoise,
@@ -273,6 +279,24 @@ def run_observed(
     return _run(robot, seed, out, drive, known=False, observed=True)
 
 
+@register(
+    "micarosi_disturbance_planned",
+    "micarosi_disturbance_observed plus a torque transient planned on the linearised robot per declared step",
+    "micarosi",
+)
+def run_planned(
+    robot: RobotConfig, seed: int = 0, out: Path | None = None, drive: str | DriveSpec | None = None
+) -> ScenarioResult:
+    """:func:`run_observed` plus, at each step the detector declares, a
+    :class:`~controllers.transient_plan.TransientPlan` (:class:`StepTransientPlanner`: the
+    observer's model at the onset sample linearised, the 20-period torque transient that
+    minimises the rotation with every tension kept 5 N above the minimum, and the stack
+    handed the measurement less the plan's prediction while it acts).  The same metrics,
+    plus ``plans``, ``plan_s_max`` (the longest planning, wall time; the simulated loop waits
+    for it) and ``plan_max_torque_Nm``."""
+    return _run(robot, seed, out, drive, known=False, observed=True, planned=True)
+
+
 #: The drives' torque path as the controller knows it: dead time and lag (s), module docstring.
 TORQUE_PATH = (TORQUE_DEAD_TIME, LAG)
 #: Poses along the circle the observer's gains are designed at (22.5 deg apart, <= 0.06 m).
@@ -318,7 +342,7 @@ def held_torque_rotation(
 
 def _run(
     robot: RobotConfig, seed: int, out: Path | None, drive: str | DriveSpec | None, known: bool,
-    observed: bool = False,
+    observed: bool = False, planned: bool = False,
 ) -> ScenarioResult:  # fmt: skip
     sim_robot = robot.replace(effects={**robot.effects, **EFFECTS})
     dt = robot.sample_times.control
@@ -336,6 +360,10 @@ def _run(
     observer = circle_observer(robot, stack) if observed else None
     detector = WrenchStepDetector(observer) if observer is not None else None
     estimate = np.zeros((n if observed else 0, 6))
+    planner = StepTransientPlanner(stack, *TORQUE_PATH) if planned else None
+    plans: list[TransientPlan] = []
+    told_ring: dict[int, np.ndarray] = {}  # the force told at recent cycles
+    told_level = told_before = np.zeros(6)
     drv.start()
     drv.activate()
     try:
@@ -344,14 +372,34 @@ def _run(
             tell = known_wrench(T[k]) if known else None
             if observer is not None and detector is not None:
                 estimate[k] = observer.correct(meas.motor_angles)
+                declared = len(detector.steps)
                 tell = detector() if T[k] >= OBSERVER_FROM_S else None
-            o = stack.update(meas, circle(T[k]), tell)
+                if planner is not None:
+                    told_ring[k] = told_level
+                    told_ring.pop(k - detector.longest - 1, None)
+                    if len(detector.steps) > declared:
+                        _, L, f = detector.steps[-1]
+                        told_before = told_ring[k - L]
+                        pose = circle(T[k]).pose
+                        plans.append(planner.plan(observer.plant, observer.torque, pose, f, L, k - L))
+            plan = plans[-1] if plans and plans[-1].active(k) else None
+            if plan is not None and tell is not None:
+                assert planner is not None
+                seen = plan.measurement(meas, k, stack.rho, planner.compliance, (tell - told_before)[:3])
+                o = stack.update(seen, circle(T[k]), tell)
+            else:
+                o = stack.update(meas, circle(T[k]), tell)
+            if tell is not None:
+                told_level = tell
             statuses.add(o.status)
-            drv.write(o.command)
+            command = o.command
+            if plans:
+                command = replace(command, setpoints=command.setpoints + plans[-1].torque(k))
+            drv.write(command)
             if observer is not None:
-                if any(md is not AxisMode.TORQUE for md in o.command.modes):
+                if any(md is not AxisMode.TORQUE for md in command.modes):
                     raise RuntimeError("the wrench observer needs torque commands (StackGains.output torque)")
-                observer.predict(o.command.setpoints)
+                observer.predict(command.setpoints)
             s = plant.state
             true_pose[k], fk_pose[k] = s.pose, o.pose
             fmin[k], fmax[k] = s.tension.min(), s.tension.max()
@@ -400,6 +448,11 @@ def _run(
     if detector is not None:
         first = int(round(OBSERVER_FROM_S / dt))  # the detector's first call
         metrics.update(_observer_metrics(T, estimate, [T[first + c] for c, _, _ in detector.steps]))
+    if planner is not None:
+        metrics["plans"] = float(len(plans))
+        metrics["plan_s_max"] = max((p.plan_s for p in plans), default=0.0)
+        metrics["plan_max_torque_Nm"] = max((float(np.abs(p.torques).max()) for p in plans), default=0.0)
+        metrics["plans_not_solved"] = float(sum(p.status != "solved" for p in plans))
     passed = (
         n_run == n
         and metrics["max_pos_error_m"] <= 0.01
@@ -407,7 +460,8 @@ def _run(
         and metrics["min_tension_N"] >= robot.tension.min - 1e-6
         and metrics["max_tension_N"] <= robot.tension.max + 1e-6
     )
-    name = "micarosi_disturbance" + ("_known" if known else "_observed" if observed else "")
+    variant = "_known" if known else "_planned" if planned else "_observed" if observed else ""
+    name = "micarosi_disturbance" + variant
     figures: list[str] = []
     if out is not None:
         figures.append(str(_plot(T, pos_err, rot_err, Path(out), name)))

@@ -1,0 +1,310 @@
+"""A torque transient for a declared wrench step, planned on the robot linearised where it is.
+
+When :class:`controllers.wrench_kalman.WrenchStepDetector` declares a force step ``f``
+``L`` samples after its onset, the stack is told it and answers it statically (its
+feed-forward subtracts the wrench before the tension distribution); what the stack's
+feedback cannot do is cancel the first tens of milliseconds, in which the step moves
+the platform through the drums and the elastic cables (the ~60 Hz drum-on-cable mode)
+before the changed tensions arrive.  :class:`StepTransientPlanner` plans, for one
+declared step, the motor torques to add to the stack's over the next ``horizon``
+periods, and predicts what the whole answer does to the robot:
+
+1. **The model where the robot is.**  The observer's model (a :class:`cdpr.plant.Plant`
+   of the controller's robot file, :class:`~controllers.wrench_kalman.ModelWrenchObserver`)
+   at the onset sample -- moving along the trajectory, under its torques -- is
+   linearised over one period (:func:`cdpr.linearisation.linearise_period`) and
+   augmented with the drives' torque path (:func:`~controllers.wrench_kalman.torque_path`).
+   The filters' models, designed at rest at poses 0.06 m apart, are not accurate enough
+   for this: at 26 mm from the nearest, the static answer planned there turned the
+   MiCaRoSi by 0.034 instead of 0.018 deg of yaw 10 ms after the onset (measured), while
+   the model at the onset state predicts the robot's rotation within 10 % over 10 ms.
+2. **The answer.**  With ``X_q`` the augmented state after period ``q`` (period 0 the
+   first with the step), the step acts from ``q = 0``, the stack's static answer
+   ``rho S f`` (``S`` the tension distribution's sensitivity to a told wrench at the
+   pose, N per N) from ``q = L``, and the planned torques ``u_0 .. u_{H-1}`` from
+   ``q = L``.  ``u`` minimises, over ``K = L + H + tail`` periods (the thesis's
+   orientation criterion is what the weights stress)::
+
+       sum_q |W_r rot_q|^2 + |W_p pos_q|^2 + |W_f (f_q - S f)|^2  +  |W_u u|^2
+
+   subject to every predicted cable tension ``f_q >= f_min + margin`` and
+   ``|u| <= max_torque``: a convex quadratic programme (OSQP).  Without the tension
+   bound the least-squares optimum slackens cables (it planned -15 N on the MiCaRoSi's
+   -100 N push, and the real loop lost a cable for 6 ms and turned by 0.08 deg;
+   measured): the drums can only pull.
+3. **The stack does not fight it.**  Added to the stack's torques, the transient moves
+   the drums, and the stack's feedback reads that as an error and undoes it (added
+   alone, the push's peak went from 0.095 to 0.096 deg; measured).  So for the ``K``
+   periods of the plan the stack is handed the measurement *minus what the plan
+   predicts* (internal model control: the stack's feedback acts on what the model did
+   not foresee): the encoder lengths plus ``rho`` times the predicted motor angles
+   (lengths pay out as the angles fall), the speeds likewise, and less the stretch
+   ``l c dT`` its stretch compensation adds for the told step's tensions ``dT = S df``
+   (``c`` the cable compliance, 1/N), which the true cables reach only through the
+   transient.  Without that last term the stack read a pose error of the stretch's
+   size and turned the platform by 0.086 deg; with it, 0.018 deg (the -100 N push at
+   2 s on the circle, the true force told 2 ms late; measured).
+
+The plan takes 0.2--0.3 s to linearise and set up and 0.05--2 s for the QP here
+(:attr:`TransientPlan.plan_s`): it is not yet a real-time computation.  In simulation the
+loop waits for it; on a robot it would be precomputed (e.g. the set-up in the background
+along the trajectory, the QP as an explicit or warm-started MPC).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+import numpy.typing as npt
+import osqp
+import scipy.sparse as sp
+
+from cdpr.linearisation import linearise_period
+from cdpr.plant import Plant
+from cdpr.signals import Measurement
+from cdpr.types import FloatArray
+from controllers.stack import Stack
+from controllers.wrench_kalman import dead_periods, torque_path
+
+
+@dataclass(frozen=True)
+class TransientWeights:
+    """Weights and limits of :class:`StepTransientPlanner`'s programme.
+
+    Attributes
+    ----------
+    rotation : per rad of platform rotation (world rotation vector); 1 / (0.001 deg)
+    position : per m of platform position error; 1 / (0.1 mm)
+    tension : per N of tension away from the static answer's
+    torque : per N m of planned torque (keeps the plan small where the rest is flat)
+    horizon : periods of planned torque, ``H``
+    tail : periods after the planned torques that the cost still counts
+    tension_margin : N above the robot file's minimum tension the plan keeps every cable
+    max_torque : N m, the largest planned torque on a motor
+    """
+
+    rotation: float = 1.0 / math.radians(0.001)
+    position: float = 1e4
+    tension: float = 0.05
+    torque: float = 20.0
+    horizon: int = 20
+    tail: int = 60
+    tension_margin: float = 5.0
+    max_torque: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name in ("rotation", "position", "tension", "torque", "tension_margin", "max_torque"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"TransientWeights.{name} must be finite and >= 0, got {v}")
+        if self.torque <= 0 or self.max_torque <= 0:
+            raise ValueError("TransientWeights.torque and max_torque must be > 0 (strict convexity)")
+        if self.horizon < 1 or self.tail < 0:
+            raise ValueError(f"horizon must be >= 1 and tail >= 0 periods, got {self.horizon}, {self.tail}")
+
+
+@dataclass(frozen=True)
+class TransientPlan:
+    """One planned answer to a declared step; see the module docstring.
+
+    Attributes
+    ----------
+    onset : the cycle whose sample was the last before the step
+    samples : ``L``, the samples after the onset at which the step was declared (the plan's
+        torques start at cycle ``onset + L``)
+    force : (3,) N, the declared step
+    torques : (H, m) N m, added to the stack's motor torques at cycles ``onset + L + i``
+    motion : (K, 2m) predicted deviation of the motor angles (rad) and speeds (rad/s) at the
+        samples ``onset + 1 + q``, of the step, the stack's static answer and the torques
+    rotation : (K, 3) rad, the predicted platform rotation (world rotation vector)
+    tensions : (K, m) N, the predicted cable tensions
+    sensitivity : (m, 3) N/N, the stack's static tensions per N of told force, ``S``
+    status : the QP solver's status (``"solved"`` or what it reports)
+    plan_s : wall time of the planning, s
+    """
+
+    onset: int
+    samples: int
+    force: FloatArray
+    torques: FloatArray
+    motion: FloatArray
+    rotation: FloatArray
+    tensions: FloatArray
+    sensitivity: FloatArray
+    status: str
+    plan_s: float
+
+    @property
+    def cycles(self) -> int:
+        """Cycles after the onset over which the plan acts, ``K + 1``."""
+        return int(self.motion.shape[0]) + 1
+
+    def torque(self, cycle: int) -> FloatArray:
+        """Torques (m,) N m to add at ``cycle`` (zero outside the plan)."""
+        i = cycle - self.onset - self.samples
+        if 0 <= i < self.torques.shape[0]:
+            return self.torques[i].copy()
+        return np.zeros(self.torques.shape[1])
+
+    def active(self, cycle: int) -> bool:
+        """Whether ``cycle``'s sample is inside the plan's prediction."""
+        return 0 <= cycle - self.onset - 1 < self.motion.shape[0]
+
+    def measurement(
+        self, meas: Measurement, cycle: int, rho: FloatArray, compliance: float, told_change: FloatArray
+    ) -> Measurement:
+        """``meas`` (the sample of ``cycle``) less what the plan predicts for it, for the
+        stack: lengths ``+ rho theta_pred - l c S df`` (m), speeds ``+ rho omega_pred``
+        (m/s), motor angles ``- theta_pred`` (rad), with ``told_change`` (3,) N the force
+        told to the stack now less what it was told before the onset.  ``meas`` itself
+        outside the plan."""
+        q = cycle - self.onset - 1
+        if not 0 <= q < self.motion.shape[0]:
+            return meas
+        m = self.torques.shape[1]
+        theta, omega = self.motion[q, :m], self.motion[q, m:]
+        lengths = meas.lengths + rho * theta
+        lengths = lengths - lengths * compliance * (self.sensitivity @ told_change)
+        return replace(
+            meas,
+            lengths=lengths,
+            velocities=meas.velocities + rho * omega,
+            motor_angles=meas.motor_angles - theta,
+        )
+
+
+class StepTransientPlanner:
+    """Plans :class:`TransientPlan` s for ``stack`` (whose ``td``, ``kin`` and ``rho`` give
+    the static answer) on the drives' torque path ``dead_time`` / ``lag`` (s); see the module
+    docstring."""
+
+    def __init__(
+        self, stack: Stack, dead_time: float, lag: float, weights: TransientWeights | None = None
+    ) -> None:
+        self.stack = stack
+        self.weights = TransientWeights() if weights is None else weights
+        self.period = stack.dt
+        self.dead = dead_periods(dead_time, self.period)
+        self.lag = float(lag)
+        robot = stack.robot
+        self.f_min = float(robot.tension.min) + self.weights.tension_margin
+        #: cable compliance 1 / (E A), 1/N: what the stack's stretch compensation uses
+        self.compliance = 1.0 / float(robot.cable.axial_stiffness)
+
+    def sensitivity(self, pose: npt.ArrayLike) -> FloatArray:
+        """The stack's static tensions per N of told force at ``pose`` (m, 3): the tension
+        distribution's answer to the holding wrench less a unit told force along each axis
+        (a difference of 1 N; the closed form is affine where no bound is active)."""
+        st = self.stack
+        P = np.asarray(pose, dtype=float)
+        _, J = st.kin.lengths_jacobian(P)
+        A = -J.T
+        w0 = A @ st.hold_tensions(P)
+        base, ok = st.td(A, w0)
+        if not ok:
+            raise ValueError(f"the tension distribution finds no holding tensions at pose {P}")
+        S = np.empty((st.robot.m, 3))
+        for i in range(3):
+            e = np.zeros(6)
+            e[i] = 1.0
+            S[:, i] = st.td(A, w0 - e)[0] - base  # told +e: the cables are asked for -e
+        return S
+
+    def plan(
+        self,
+        model: Plant,
+        torque: npt.ArrayLike,
+        pose: npt.ArrayLike,
+        force: npt.ArrayLike,
+        samples: int,
+        onset: int,
+    ) -> TransientPlan:
+        """Plan the answer to the force step ``force`` (3,) N declared ``samples`` (>= 1)
+        samples after the onset cycle ``onset``: ``model`` is the observer's model at the
+        declaring sample, the step taken in (:meth:`ModelWrenchObserver.jump`; copied, not
+        changed), ``torque`` (m,) N m the motor torques it is under, ``pose`` (6,) the pose
+        the stack holds there (for ``S``).  The robot is linearised there, ``samples``
+        periods after the onset (the map changes little in 2--4 ms), and the tensions at
+        the onset are the model's less the step's predicted effect since."""
+        t0 = time.perf_counter()
+        f = np.asarray(force, dtype=float)
+        if f.shape != (3,) or not np.all(np.isfinite(f)):
+            raise ValueError(f"force must be a finite (3,) force (N), got {force!r}")
+        if samples < 1:
+            raise ValueError(f"samples must be >= 1 (the step is seen after its onset), got {samples}")
+        w = self.weights
+        m, H, L = model.params.m, w.horizon, int(samples)
+        K = L + H + w.tail
+        S = self.sensitivity(pose)
+        lin = linearise_period(copy.deepcopy(model), torque)
+        F, G, Ea = torque_path(lin, self.dead, self.lag)
+        N, n = F.shape[0], lin.n
+        Cf = np.zeros((m, N))
+        Cf[:, :n] = lin.C_tension
+        # impulse responses F^j G (K, N, m): the state after period q of a command at period p
+        # is Phi[q - p]
+        Phi = np.empty((K, N, m))
+        Phi[0] = G
+        for j in range(1, K):
+            Phi[j] = F @ Phi[j - 1]
+        cols = np.zeros((K, N, H * m))  # the state after each period per planned torque
+        for i in range(H):
+            p = L + i
+            cols[p:, :, i * m : (i + 1) * m] = Phi[: K - p]
+        # the step from period 0 and the stack's static answer from period L, per unit force
+        comp = self.stack.rho[:, None] * S  # (m, 3) N m per N
+        free = np.zeros((K, N, 3))
+        X = np.zeros((N, 3))
+        for q in range(K):
+            X = F @ X + Ea[:, :3] + (G @ comp if q >= L else 0.0)
+            free[q] = X
+
+        def rows(Z: FloatArray, target: FloatArray | None) -> FloatArray:
+            """The residual rows (rotation, position, tension) of state responses Z (K, N, c)."""
+            rot = w.rotation * Z[:, 3:6]
+            pos = w.position * Z[:, 0:3]
+            ten = np.einsum("ij,kjc->kic", Cf, Z)
+            if target is not None:
+                ten = ten - target[None]
+            return np.concatenate([rot.reshape(-1, Z.shape[2]), pos.reshape(-1, Z.shape[2]),
+                                   w.tension * ten.reshape(-1, Z.shape[2])])  # fmt: skip
+
+        Psi = rows(cols, None)
+        r0 = rows(free, S) @ f
+        Ct = np.einsum("ij,kjc->kic", Cf, cols).reshape(K * m, H * m)
+        T_free = np.einsum("ij,kjc->kic", Cf, free) @ f  # (K, m) tension change of step and answer
+        tensions0 = np.asarray(model.state.tension, dtype=float) - np.einsum("ij,jc->ic", Cf, free[L - 1]) @ f
+        nv = H * m
+        P = sp.csc_matrix(np.triu(Psi.T @ Psi + w.torque**2 * np.eye(nv)))
+        q_lin = Psi.T @ r0
+        lower = self.f_min - (tensions0[None, :] + T_free).ravel()
+        A = sp.csc_matrix(np.vstack([Ct, np.eye(nv)]))
+        lo = np.concatenate([lower, np.full(nv, -w.max_torque)])
+        hi = np.concatenate([np.full(K * m, np.inf), np.full(nv, w.max_torque)])
+        solver = osqp.OSQP()
+        solver.setup(
+            P, q_lin, A, lo, hi, verbose=False, eps_abs=1e-6, eps_rel=1e-6, max_iter=20000, polishing=False
+        )
+        res = solver.solve(raise_error=False)  # a failed solve is a status here, not an exception
+        status = str(res.info.status)
+        u = np.asarray(res.x, dtype=float)
+        if not np.all(np.isfinite(u)):
+            u = np.zeros(nv)  # an infeasible programme plans nothing: the static answer stays
+        Xu = cols.reshape(K * N, nv) @ u
+        Xs = (free.reshape(K * N, 3) @ f + Xu).reshape(K, N)
+        return TransientPlan(
+            onset=int(onset),
+            samples=L,
+            force=f.copy(),
+            torques=u.reshape(H, m),
+            motion=Xs[:, 12 : 12 + 2 * m].copy(),
+            rotation=Xs[:, 3:6].copy(),
+            tensions=tensions0[None, :] + Xs @ Cf.T,
+            sensitivity=S,
+            status=status,
+            plan_s=time.perf_counter() - t0,
+        )
