@@ -2224,6 +2224,20 @@ class Plant:
             friction=replace(fr, static=fr.coulomb, schedule_static=fr.schedule_coulomb),
         )
 
+    def drop_dry_friction(self) -> None:
+        """From now on the drivetrains have their viscous friction only: no Coulomb level, no
+        stiction (every entry of the friction schedule).  The map such a plant integrates is
+        smooth in the motor speeds, as :func:`cdpr.linearisation.linearise_period` needs: a
+        sliding drum's Coulomb torque is constant (no derivative), and a drum at rest under
+        dry friction does not answer a small torque change at all."""
+        self._sched[:, 1:] = 0.0
+        fr = self.params.friction
+        zeros = tuple(0.0 for _ in fr.schedule_coulomb)
+        self.params = replace(
+            self.params,
+            friction=replace(fr, coulomb=0.0, static=0.0, schedule_coulomb=zeros, schedule_static=zeros),
+        )
+
     def add_wrench(self, wrench: npt.ArrayLike) -> None:
         """Add a constant external wrench ``wrench`` (6,) N, N m (world frame, about the
         platform origin) from now on, on top of the ``external_wrench`` events: a new event

@@ -11,13 +11,14 @@ periods, and predicts what the whole answer does to the robot:
 
 1. **The model where the robot is.**  The observer's model (a :class:`cdpr.plant.Plant`
    of the controller's robot file, :class:`~controllers.wrench_kalman.ModelWrenchObserver`)
-   at the onset sample -- moving along the trajectory, under its torques -- is
-   linearised over one period (:func:`cdpr.linearisation.linearise_period`) and
+   at the declaring sample -- moving along the trajectory, under its torques, the step
+   taken in -- is linearised over one period (:func:`cdpr.linearisation.linearise_period`) and
    augmented with the drives' torque path (:func:`~controllers.wrench_kalman.torque_path`).
    The filters' models, designed at rest at poses 0.06 m apart, are not accurate enough
    for this: at 26 mm from the nearest, the static answer planned there turned the
    MiCaRoSi by 0.034 instead of 0.018 deg of yaw 10 ms after the onset (measured), while
-   the model at the onset state predicts the robot's rotation within 10 % over 10 ms.
+   the model at the moving state predicts the robot's rotation within 10 % over 10 ms
+   (both with the torques held; measured).
 2. **The answer.**  With ``X_q`` the augmented state after period ``q`` (period 0 the
    first with the step), the step acts from ``q = 0``, the stack's static answer
    ``rho S f`` (``S`` the tension distribution's sensitivity to a told wrench at the
@@ -27,8 +28,15 @@ periods, and predicts what the whole answer does to the robot:
 
        sum_q |W_r rot_q|^2 + |W_p pos_q|^2 + |W_f (f_q - S f)|^2  +  |W_u u|^2
 
-   subject to every predicted cable tension ``f_q >= f_min + margin`` and
-   ``|u| <= max_torque``: a convex quadratic programme (OSQP).  Without the tension
+   subject to every predicted cable tension inside ``[f_min + margin, f_max - margin]`` and
+   ``|u| <= max_torque``: a convex quadratic programme (OSQP).  Only the tensions the
+   planned torques reach are bounded (in the first periods, before they arrive through
+   the torque path, the step does what it does); if no plan keeps the margin, the limits
+   themselves are tried, and if none keeps those, the plan adds nothing (``status`` says
+   why) and only the static answer is predicted.  The model is linearised with its
+   viscous friction only (:meth:`cdpr.plant.Plant.drop_dry_friction`): a sliding drum's
+   Coulomb torque has no derivative, and a drum at rest under it would not answer a small
+   torque change at all (at the circle's start that linearisation planned nothing).  Without the tension
    bound the least-squares optimum slackens cables (it planned -15 N on the MiCaRoSi's
    -100 N push, and the real loop lost a cable for 6 ms and turned by 0.08 deg;
    measured): the drums can only pull.
@@ -42,13 +50,23 @@ periods, and predicts what the whole answer does to the robot:
    ``l c dT`` its stretch compensation adds for the told step's tensions ``dT = S df``
    (``c`` the cable compliance, 1/N), which the true cables reach only through the
    transient.  Without that last term the stack read a pose error of the stretch's
-   size and turned the platform by 0.086 deg; with it, 0.018 deg (the -100 N push at
-   2 s on the circle, the true force told 2 ms late; measured).
+   size and turned the platform by 0.086 deg (a prototype of this module; measured).
 
-The plan takes 0.2--0.3 s to linearise and set up and 0.05--2 s for the QP here
-(:attr:`TransientPlan.plan_s`): it is not yet a real-time computation.  In simulation the
-loop waits for it; on a robot it would be precomputed (e.g. the set-up in the background
-along the trajectory, the QP as an explicit or warm-started MPC).
+On the -100 N push at 2 s on the circle, the true force told 2 ms late, the stack alone
+turns the platform by 0.069 deg and with the plan by 0.027 deg
+(``tests/controllers/test_transient_plan.py``); in ``micarosi_disturbance_observed``'s
+loop with the detector's estimates (``micarosi_disturbance_planned``, steps declared 3
+samples after their onset) the peak falls from 0.142 to 0.038 deg.  What the plan does
+not foresee grows to 0.002 deg by 10 ms after the onset and is left to the stack's
+feedback; the estimate's error enters the same way, and it is what matters most: declared
+2 samples after the onset the -100 N push read 17 N along y, and the plan that followed
+it turned the platform by 0.17 deg.
+
+A plan takes 0.05--0.15 s here (:attr:`TransientPlan.plan_s`: the linearisation, 84
+periods of the model, and the QP, 160 variables and 656 tension rows): it is not yet a
+real-time computation.  In simulation the loop waits for it; on a
+robot the linearisation would run in the background along the trajectory and the QP as
+a warm-started MPC.
 """
 
 from __future__ import annotations
@@ -83,7 +101,7 @@ class TransientWeights:
     torque : per N m of planned torque (keeps the plan small where the rest is flat)
     horizon : periods of planned torque, ``H``
     tail : periods after the planned torques that the cost still counts
-    tension_margin : N above the robot file's minimum tension the plan keeps every cable
+    tension_margin : N inside the robot file's tension limits the plan keeps every cable
     max_torque : N m, the largest planned torque on a motor
     """
 
@@ -121,6 +139,7 @@ class TransientPlan:
     motion : (K, 2m) predicted deviation of the motor angles (rad) and speeds (rad/s) at the
         samples ``onset + 1 + q``, of the step, the stack's static answer and the torques
     rotation : (K, 3) rad, the predicted platform rotation (world rotation vector)
+    position : (K, 3) m, the predicted platform position deviation
     tensions : (K, m) N, the predicted cable tensions
     sensitivity : (m, 3) N/N, the stack's static tensions per N of told force, ``S``
     status : the QP solver's status (``"solved"`` or what it reports)
@@ -133,6 +152,7 @@ class TransientPlan:
     torques: FloatArray
     motion: FloatArray
     rotation: FloatArray
+    position: FloatArray
     tensions: FloatArray
     sensitivity: FloatArray
     status: str
@@ -192,6 +212,7 @@ class StepTransientPlanner:
         self.lag = float(lag)
         robot = stack.robot
         self.f_min = float(robot.tension.min) + self.weights.tension_margin
+        self.f_max = float(robot.tension.max) - self.weights.tension_margin
         #: cable compliance 1 / (E A), 1/N: what the stack's stretch compensation uses
         self.compliance = 1.0 / float(robot.cable.axial_stiffness)
 
@@ -240,7 +261,9 @@ class StepTransientPlanner:
         m, H, L = model.params.m, w.horizon, int(samples)
         K = L + H + w.tail
         S = self.sensitivity(pose)
-        lin = linearise_period(copy.deepcopy(model), torque)
+        smooth = copy.deepcopy(model)
+        smooth.drop_dry_friction()  # drums at rest would not answer (B = 0); sliding, it is constant
+        lin = linearise_period(smooth, torque)
         F, G, Ea = torque_path(lin, self.dead, self.lag)
         N, n = F.shape[0], lin.n
         Cf = np.zeros((m, N))
@@ -277,23 +300,34 @@ class StepTransientPlanner:
         r0 = rows(free, S) @ f
         Ct = np.einsum("ij,kjc->kic", Cf, cols).reshape(K * m, H * m)
         T_free = np.einsum("ij,kjc->kic", Cf, free) @ f  # (K, m) tension change of step and answer
-        tensions0 = np.asarray(model.state.tension, dtype=float) - np.einsum("ij,jc->ic", Cf, free[L - 1]) @ f
+        # the tensions at the onset: the model's now less what the step has done since
+        now = np.asarray(model.state.tension, dtype=float) - np.einsum("ij,jc->ic", Cf, free[L - 1]) @ f
+        before = np.broadcast_to(now, (K, m))
         nv = H * m
         P = sp.csc_matrix(np.triu(Psi.T @ Psi + w.torque**2 * np.eye(nv)))
         q_lin = Psi.T @ r0
-        lower = self.f_min - (tensions0[None, :] + T_free).ravel()
-        A = sp.csc_matrix(np.vstack([Ct, np.eye(nv)]))
-        lo = np.concatenate([lower, np.full(nv, -w.max_torque)])
-        hi = np.concatenate([np.full(K * m, np.inf), np.full(nv, w.max_torque)])
-        solver = osqp.OSQP()
-        solver.setup(
-            P, q_lin, A, lo, hi, verbose=False, eps_abs=1e-6, eps_rel=1e-6, max_iter=20000, polishing=False
-        )
-        res = solver.solve(raise_error=False)  # a failed solve is a status here, not an exception
-        status = str(res.info.status)
-        u = np.asarray(res.x, dtype=float)
-        if not np.all(np.isfinite(u)):
-            u = np.zeros(nv)  # an infeasible programme plans nothing: the static answer stays
+        # bound only the tensions the planned torques reach (before they arrive, through the
+        # torque path, the step's first periods are what they are)
+        reach = np.abs(Ct).max(axis=1) > 1e-9
+        free_t = (before + T_free).ravel()[reach]
+        A = sp.csc_matrix(np.vstack([Ct[reach], np.eye(nv)]))
+        u, status = np.zeros(nv), "not run"
+        limits = self.stack.robot.tension
+        for t_lo, t_hi in ((self.f_min, self.f_max), (limits.min, limits.max)):  # margin first
+            lo = np.concatenate([t_lo - free_t, np.full(nv, -w.max_torque)])
+            hi = np.concatenate([t_hi - free_t, np.full(nv, w.max_torque)])
+            solver = osqp.OSQP()
+            solver.setup(
+                P, q_lin, A, lo, hi, verbose=False, eps_abs=1e-6, eps_rel=1e-6, max_iter=20000,
+                polishing=False,
+            )  # fmt: skip
+            res = solver.solve(raise_error=False)  # a failed solve is a status here, not an exception
+            status = str(res.info.status)
+            if status == "solved" and res.x is not None and np.all(np.isfinite(res.x)):
+                u = np.asarray(res.x, dtype=float)
+                break
+        else:
+            u = np.zeros(nv)  # no feasible plan: the static answer alone
         Xu = cols.reshape(K * N, nv) @ u
         Xs = (free.reshape(K * N, 3) @ f + Xu).reshape(K, N)
         return TransientPlan(
@@ -303,7 +337,8 @@ class StepTransientPlanner:
             torques=u.reshape(H, m),
             motion=Xs[:, 12 : 12 + 2 * m].copy(),
             rotation=Xs[:, 3:6].copy(),
-            tensions=tensions0[None, :] + Xs @ Cf.T,
+            position=Xs[:, 0:3].copy(),
+            tensions=before + Xs @ Cf.T,
             sensitivity=S,
             status=status,
             plan_s=time.perf_counter() - t0,

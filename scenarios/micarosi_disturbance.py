@@ -91,8 +91,9 @@ to 1.6 mm (telling the wrench without a planned transient, whose bound is the 0.
 ``micarosi_disturbance_known``), and ``micarosi_disturbance_planned`` adds, at each declared
 step, a torque transient planned on the observer's model linearised where the robot is, as a
 QP with tension bounds (:mod:`controllers.transient_plan`), the stack handed the
-measurement less the plan's prediction while it acts: 0.069 deg and 1.0 mm at most, the
-edges at 0.02-0.07 deg (the planning takes up to 0.09 s, not yet real time). With pushes that rise over
+measurement less the plan's prediction while it acts, steps declared 3 samples after
+their onset: 0.038 deg and 1.2 mm at most, every edge at 0.018-0.038 deg (the planning
+takes up to 0.15 s, not yet real time). With pushes that rise over
 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts, with
 the plain low-passed stretch tensions). The criterion is kept as the issue states it, so the scenario reports
 ``passed: false`` on orientation."""
@@ -289,13 +290,27 @@ def run_planned(
 ) -> ScenarioResult:
     """:func:`run_observed` plus, at each step the detector declares, a
     :class:`~controllers.transient_plan.TransientPlan` (:class:`StepTransientPlanner`: the
-    observer's model at the onset sample linearised, the 20-period torque transient that
+    observer's model at the declaring sample linearised, the 20-period torque transient that
     minimises the rotation with every tension kept 5 N above the minimum, and the stack
     handed the measurement less the plan's prediction while it acts).  The same metrics,
     plus ``plans``, ``plan_s_max`` (the longest planning, wall time; the simulated loop waits
-    for it) and ``plan_max_torque_Nm``."""
+    for it), ``plan_max_torque_Nm`` and ``plans_not_solved``; steps are declared 3 samples
+    after their onset (:data:`PLANNED_SHORTEST`).  ``max_orient_error_fk_deg`` is here the
+    pose the stack is handed (the measurement less the plan's prediction), not the forward
+    kinematics of the encoders.  Measured: 0.038 deg and 1.2 mm at most (0.142 deg and
+    1.6 mm observed without plans), the six edges at 0.019, 0.026 (payload on, off),
+    0.018, 0.020 (-100 N), 0.024, 0.038 deg (+100 N), six plans, each within 0.15 s, no
+    false alarm, tensions 8.3-144 N."""
     return _run(robot, seed, out, drive, known=False, observed=True, planned=True)
 
+
+#: The fewest samples after an onset at which ``micarosi_disturbance_planned`` declares a
+#: step.  A plan follows the declared force, errors included, so it pays to wait: declared
+#: at 2 samples the -100 N push read (-104.7, -17.0, -3.0) N and the plan turned the platform
+#: by 0.170 deg; at 3 samples (-103.3, 1.4, 2.8) N and 0.018 deg; over the whole run the
+#: peak fell from 0.170 to 0.038 deg (measured).  (On the linearised robot a step known 3
+#: ms late allows 0.013 deg, 2 ms late 0.008 deg: an exact 2 ms estimate would be better.)
+PLANNED_SHORTEST = 3
 
 #: The drives' torque path as the controller knows it: dead time and lag (s), module docstring.
 TORQUE_PATH = (TORQUE_DEAD_TIME, LAG)
@@ -358,7 +373,9 @@ def _run(
     fmin, fmax = np.full(n, np.inf), np.full(n, -np.inf)
     statuses: set[str] = set()
     observer = circle_observer(robot, stack) if observed else None
-    detector = WrenchStepDetector(observer) if observer is not None else None
+    detector = None
+    if observer is not None:
+        detector = WrenchStepDetector(observer, shortest=PLANNED_SHORTEST if planned else 2)
     estimate = np.zeros((n if observed else 0, 6))
     planner = StepTransientPlanner(stack, *TORQUE_PATH) if planned else None
     plans: list[TransientPlan] = []
@@ -445,6 +462,9 @@ def _run(
         "simulated_s": float(n_run * dt),
         "cycles_not_ok": float(len(statuses - {"ok"})),
     }
+    for i, e in enumerate(EVENTS):  # the peak over the second after each edge
+        for edge, name in ((e["start"], "start"), (e["end"], "end")):
+            metrics[f"event{i}_{name}_orient_deg"] = _peak(rot_err[(T >= edge) & (T < edge + 1.0)])
     if detector is not None:
         first = int(round(OBSERVER_FROM_S / dt))  # the detector's first call
         metrics.update(_observer_metrics(T, estimate, [T[first + c] for c, _, _ in detector.steps]))

@@ -121,3 +121,26 @@ def test_period_model_predicts_the_plant_over_many_periods(model: tuple[Plant, P
         worst = max(worst, float(np.abs(true - x).max() / np.abs(true).max()))
     assert worst < 1e-3
     assert np.abs(x[M.angle_rows]).max() > 1e-5  # the drums did turn (not a vacuous match)
+
+
+def test_dropping_the_dry_friction_makes_a_drum_at_rest_answer_a_small_torque(robot: RobotConfig) -> None:
+    """Under Coulomb friction and stiction (0.01 / 0.013 N m) a drum at rest does not answer a
+    torque change below them, so the linearised map has no column for it; with the dry
+    friction dropped (what :mod:`controllers.transient_plan` linearises) it does, and the
+    map equals that of a plant built with the viscous friction alone."""
+    dry = robot.replace(
+        effects={**robot.effects, "friction": {"viscous": 2e-5, "coulomb": 0.01, "static": 0.013}}
+    )
+    held = Plant(dry)
+    lin_dry = linearise_period(held)
+    smooth = copy.deepcopy(held)
+    smooth.drop_dry_friction()
+    lin_smooth = linearise_period(smooth)
+    rows = lin_dry.angle_rows.start + lin_dry.m  # the motor speeds
+    assert (
+        np.abs(lin_dry.B[rows : rows + lin_dry.m]).max()
+        < 1e-3 * np.abs(lin_smooth.B[rows : rows + lin_dry.m]).max()
+    )
+    reference = linearise_period(Plant(robot))
+    np.testing.assert_allclose(lin_smooth.B, reference.B, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(lin_smooth.A, reference.A, rtol=1e-6, atol=1e-9)

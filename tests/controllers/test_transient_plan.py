@@ -106,7 +106,7 @@ def _plan(m: int = 2) -> TransientPlan:
     return TransientPlan(
         onset=10, samples=2, force=np.array([1.0, 0, 0]), torques=np.ones((2, m)),
         motion=np.arange(K * 2 * m, dtype=float).reshape(K, 2 * m) * 1e-3,
-        rotation=np.zeros((K, 3)), tensions=np.full((K, m), 50.0),
+        rotation=np.zeros((K, 3)), position=np.zeros((K, 3)), tensions=np.full((K, m), 50.0),
         sensitivity=np.array([[1.0, 0, 0], [-1.0, 0, 0]]), status="solved", plan_s=0.0,
     )  # fmt: skip
 
@@ -145,3 +145,17 @@ def test_bad_weights_and_steps_are_refused():
         planner.plan(model, model.hold_torques, circle(0.0).pose, [1.0, math.nan, 0.0], 2, 0)
     with pytest.raises(ValueError, match="samples"):
         planner.plan(model, model.hold_torques, circle(0.0).pose, [1.0, 0.0, 0.0], 0, 0)
+
+
+def test_a_robot_at_rest_under_dry_friction_is_planned_for_too():
+    """At the circle's start the drums are at rest under the identified Coulomb friction,
+    which would hold them against any small torque change (a linearisation with it gave
+    B = 0 and a plan of nothing, measured); linearised with the viscous part only, the plan
+    acts and holds every cable at the bound where the push alone would take it below."""
+    drive, stack = circle_loop(ROBOT, {"events": []}, 0)
+    obs = circle_observer(ROBOT, stack)
+    planner = StepTransientPlanner(stack, *TORQUE_PATH)
+    plan = planner.plan(obs.plant, obs.torque, circle(0.0).pose, PUSH, L, 0)
+    assert plan.status == "solved" and np.abs(plan.torques).max() > 0.1
+    assert plan.tensions.min() >= planner.f_min - 0.05
+    assert np.isclose(plan.tensions.min(), planner.f_min, atol=0.1)  # the bound is what holds it
