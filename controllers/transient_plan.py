@@ -56,15 +56,20 @@ On the -100 N push at 2 s on the circle, the true force told 2 ms late, the stac
 turns the platform by 0.069 deg and with the plan by 0.027 deg
 (``tests/controllers/test_transient_plan.py``); in ``micarosi_disturbance_observed``'s
 loop with the detector's estimates (``micarosi_disturbance_planned``, steps declared 3
-samples after their onset) the peak falls from 0.142 to 0.038 deg.  What the plan does
+samples after their onset) the peak falls from 0.142 to 0.048 deg.  What the plan does
 not foresee grows to 0.002 deg by 10 ms after the onset and is left to the stack's
 feedback; the estimate's error enters the same way, and it is what matters most: declared
 2 samples after the onset the -100 N push read 17 N along y, and the plan that followed
 it turned the platform by 0.17 deg.
 
-A plan takes 0.05--0.15 s here (:attr:`TransientPlan.plan_s`: the linearisation, 84
-periods of the model, and the QP, 160 variables and 656 tension rows): it is not yet a
-real-time computation.  In simulation the loop waits for it; on a
+A plan takes 0.26 s here, median (p99 0.38 s; ``benchmarks/transient_plan.py``): the
+linearisation, 84 periods of the model, 0.05 s of it, the responses and the QP (160
+variables, up to 656 tension rows) the rest; it is not yet a real-time computation.  The
+QP is solved to 1e-4 (OSQP's tolerances): the cost is flat along some torque directions,
+and at 1e-6 the solver took 11 125 iterations (2.5 s) for torques up to 0.12 N m
+different with the same predicted peak rotation within 0.5 % (measured; on the full run
+0.038 against 0.048 deg at most, the edges moving both ways, within the run-to-run
+spread that the stiction gives this scenario).  In simulation the loop waits for it; on a
 robot the linearisation would run in the background along the trajectory and the QP as
 a warm-started MPC.
 """
@@ -318,7 +323,7 @@ class StepTransientPlanner:
             hi = np.concatenate([t_hi - free_t, np.full(nv, w.max_torque)])
             solver = osqp.OSQP()
             solver.setup(
-                P, q_lin, A, lo, hi, verbose=False, eps_abs=1e-6, eps_rel=1e-6, max_iter=20000,
+                P, q_lin, A, lo, hi, verbose=False, eps_abs=1e-4, eps_rel=1e-4, max_iter=20000,
                 polishing=False,
             )  # fmt: skip
             res = solver.solve(raise_error=False)  # a failed solve is a status here, not an exception

@@ -92,8 +92,8 @@ to 1.6 mm (telling the wrench without a planned transient, whose bound is the 0.
 step, a torque transient planned on the observer's model linearised where the robot is, as a
 QP with tension bounds (:mod:`controllers.transient_plan`), the stack handed the
 measurement less the plan's prediction while it acts, steps declared 3 samples after
-their onset: 0.038 deg and 1.2 mm at most, every edge at 0.018-0.038 deg (the planning
-takes up to 0.15 s, not yet real time). With pushes that rise over
+their onset: 0.048 deg and 1.2 mm at most, every edge at 0.019-0.048 deg (a plan takes
+0.26 s, not yet real time). With pushes that rise over
 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts, with
 the plain low-passed stretch tensions). The criterion is kept as the issue states it, so the scenario reports
 ``passed: false`` on orientation."""
@@ -217,10 +217,11 @@ def _angle_deg(rpy: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0)))
 
 
-def known_wrench(t: float) -> np.ndarray:
-    """The external wrench of :data:`EVENTS` acting at time ``t`` (s), (6,) N and N m."""
+def known_wrench(t: float, events: list[dict[str, Any]] | None = None) -> np.ndarray:
+    """The external wrench of ``events`` (default :data:`EVENTS`) acting at time ``t`` (s),
+    (6,) N and N m."""
     w = np.zeros(6)
-    for e in EVENTS:
+    for e in EVENTS if events is None else events:
         if e["start"] <= t < e["end"]:
             w += np.asarray(e["wrench"], dtype=float)
     return w
@@ -297,10 +298,10 @@ def run_planned(
     for it), ``plan_max_torque_Nm`` and ``plans_not_solved``; steps are declared 3 samples
     after their onset (:data:`PLANNED_SHORTEST`).  ``max_orient_error_fk_deg`` is here the
     pose the stack is handed (the measurement less the plan's prediction), not the forward
-    kinematics of the encoders.  Measured: 0.038 deg and 1.2 mm at most (0.142 deg and
-    1.6 mm observed without plans), the six edges at 0.019, 0.026 (payload on, off),
-    0.018, 0.020 (-100 N), 0.024, 0.038 deg (+100 N), six plans, each within 0.15 s, no
-    false alarm, tensions 8.3-144 N."""
+    kinematics of the encoders.  Measured: 0.048 deg and 1.2 mm at most (0.142 deg and
+    1.6 mm observed without plans), the six edges at 0.019, 0.024 (payload on, off),
+    0.020, 0.044 (-100 N), 0.031, 0.048 deg (+100 N; observed: 0.142, 0.104, 0.050, 0.101,
+    0.108, 0.094), six plans, each within 0.23 s, no false alarm, tensions 8.3-144 N."""
     return _run(robot, seed, out, drive, known=False, observed=True, planned=True)
 
 
@@ -308,8 +309,9 @@ def run_planned(
 #: step.  A plan follows the declared force, errors included, so it pays to wait: declared
 #: at 2 samples the -100 N push read (-104.7, -17.0, -3.0) N and the plan turned the platform
 #: by 0.170 deg; at 3 samples (-103.3, 1.4, 2.8) N and 0.018 deg; over the whole run the
-#: peak fell from 0.170 to 0.038 deg (measured).  (On the linearised robot a step known 3
-#: ms late allows 0.013 deg, 2 ms late 0.008 deg: an exact 2 ms estimate would be better.)
+#: peak fell from 0.170 to 0.038 deg (measured, the QP then solved to 1e-6).  (On the
+#: linearised robot a step known 3 ms late allows 0.013 deg, 2 ms late 0.008 deg: an exact
+#: 2 ms estimate would be better.)
 PLANNED_SHORTEST = 3
 
 #: The drives' torque path as the controller knows it: dead time and lag (s), module docstring.
@@ -357,9 +359,13 @@ def held_torque_rotation(
 
 def _run(
     robot: RobotConfig, seed: int, out: Path | None, drive: str | DriveSpec | None, known: bool,
-    observed: bool = False, planned: bool = False,
+    observed: bool = False, planned: bool = False, events: list[dict[str, Any]] | None = None,
+    duration: float = DURATION_S,
 ) -> ScenarioResult:  # fmt: skip
-    sim_robot = robot.replace(effects={**robot.effects, **EFFECTS})
+    """The scenario's loop; ``events`` and ``duration`` (s) replace :data:`EVENTS` and
+    :data:`DURATION_S` (an excerpt, for the tests)."""
+    events = EVENTS if events is None else events
+    sim_robot = robot.replace(effects={**robot.effects, **EFFECTS, "external_wrench": {"events": events}})
     dt = robot.sample_times.control
     start = circle(0.0)
     # the controller knows the nominal robot file and the identified friction levels only
@@ -367,7 +373,7 @@ def _run(
     stack.reset(start.pose)  # homed at the start pose under the stack's holding tensions
     drv = make_drive(sim_robot, drive, seed=seed, pose=start.pose, tensions=stack.home_tensions)
     plant = simulated_plant(drv)
-    n = int(round(DURATION_S / dt))
+    n = int(round(duration / dt))
     T = np.arange(n) * dt
     true_pose, fk_pose = np.empty((n, 6)), np.empty((n, 6))
     fmin, fmax = np.full(n, np.inf), np.full(n, -np.inf)
@@ -386,7 +392,7 @@ def _run(
     try:
         for k in range(n):
             meas = drv.read()
-            tell = known_wrench(T[k]) if known else None
+            tell = known_wrench(T[k], events) if known else None
             if observer is not None and detector is not None:
                 estimate[k] = observer.correct(meas.motor_angles)
                 declared = len(detector.steps)
@@ -437,10 +443,10 @@ def _run(
     pos_err = np.linalg.norm(true_pose[:, :3] - ref[:, :3], axis=1)
     rot_err = _angle_deg(true_pose[:, 3:])
     rot_err_fk = _angle_deg(fk_pose[:, 3:])
-    settled = T >= min(5.0, 0.5 * DURATION_S)
+    settled = T >= min(5.0, 0.5 * duration)
     calm = settled.copy()  # away from the events: a second after each start and end left out
     free = settled.copy()  # no event acting, nor in the 3 s after one
-    for e in EVENTS:
+    for e in events:
         for edge in (e["start"], e["end"]):
             calm &= ~((T >= edge) & (T < edge + 1.0))
         free &= ~((T >= e["start"]) & (T < e["end"] + 3.0))
@@ -462,12 +468,13 @@ def _run(
         "simulated_s": float(n_run * dt),
         "cycles_not_ok": float(len(statuses - {"ok"})),
     }
-    for i, e in enumerate(EVENTS):  # the peak over the second after each edge
+    for i, e in enumerate(events):  # the peak over the second after each edge
         for edge, name in ((e["start"], "start"), (e["end"], "end")):
             metrics[f"event{i}_{name}_orient_deg"] = _peak(rot_err[(T >= edge) & (T < edge + 1.0)])
     if detector is not None:
         first = int(round(OBSERVER_FROM_S / dt))  # the detector's first call
-        metrics.update(_observer_metrics(T, estimate, [T[first + c] for c, _, _ in detector.steps]))
+        declared_at = [T[first + c] for c, _, _ in detector.steps]
+        metrics.update(_observer_metrics(T, estimate, declared_at, events))
     if planner is not None:
         metrics["plans"] = float(len(plans))
         metrics["plan_s_max"] = max((p.plan_s for p in plans), default=0.0)
@@ -484,7 +491,7 @@ def _run(
     name = "micarosi_disturbance" + variant
     figures: list[str] = []
     if out is not None:
-        figures.append(str(_plot(T, pos_err, rot_err, Path(out), name)))
+        figures.append(str(_plot(T, pos_err, rot_err, Path(out), name, events)))
     return ScenarioResult(
         name=name, robot=robot.name, seed=seed, metrics=metrics, figures=figures,
         passed=passed,
@@ -492,13 +499,15 @@ def _run(
     )  # fmt: skip
 
 
-def _observer_metrics(T: np.ndarray, estimate: np.ndarray, declared: list[float]) -> dict[str, float]:
+def _observer_metrics(
+    T: np.ndarray, estimate: np.ndarray, declared: list[float], events: list[dict[str, Any]]
+) -> dict[str, float]:
     """``observer_floor_N``, ``false_alarms``, ``detected_after_ms`` and ``declared_steps`` of
     :func:`run_observed`; ``declared`` are the times (s) of the detector's steps."""
     quiet = T >= OBSERVER_FROM_S
-    for e in EVENTS:
+    for e in events:
         quiet &= ~((T >= e["start"]) & (T < e["end"] + 0.2))
-    edges = [edge for e in EVENTS for edge in (e["start"], e["end"])]
+    edges = [edge for e in events for edge in (e["start"], e["end"]) if edge <= T[-1]]
     late, false = [], 0
     for t in declared:
         near = [t - edge for edge in edges if 0.0 <= t - edge < 0.02]
@@ -514,7 +523,10 @@ def _observer_metrics(T: np.ndarray, estimate: np.ndarray, declared: list[float]
     }
 
 
-def _plot(T: np.ndarray, pos_err: np.ndarray, rot_err: np.ndarray, out: Path, name: str) -> Path:
+def _plot(
+    T: np.ndarray, pos_err: np.ndarray, rot_err: np.ndarray, out: Path, name: str,
+    events: list[dict[str, Any]],
+) -> Path:  # fmt: skip
     import matplotlib
 
     matplotlib.use("Agg")
@@ -527,10 +539,14 @@ def _plot(T: np.ndarray, pos_err: np.ndarray, rot_err: np.ndarray, out: Path, na
     ax[1].plot(T, rot_err)
     ax[1].set_ylabel("orientation error [deg]")
     ax[1].set_xlabel("time [s]")
-    for e in EVENTS:
+    for e in events:
         for a in ax:
-            a.axvspan(e["start"], e["end"], color="0.85")
-    variants = {"known": ", every wrench told to the controller", "observed": ", the observer telling it"}
+            a.axvspan(e["start"], min(e["end"], T[-1]), color="0.85")
+    variants = {
+        "known": ", every wrench told to the controller",
+        "observed": ", the observer telling it",
+        "planned": ", the observer telling it, transients planned",
+    }
     told = next((v for k, v in variants.items() if name.endswith(k)), "")
     fig.suptitle(f"MiCaRoSi on the circle (4.33): payload 55-61 s, pushes 122-127 s and 143-155 s{told}")
     fig.tight_layout()

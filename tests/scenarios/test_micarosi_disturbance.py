@@ -13,6 +13,7 @@ from scenarios.micarosi_disturbance import (
     EVENTS,
     OBSERVER_FROM_S,
     _angle_deg,
+    _run,
     circle,
     circle_loop,
     circle_observer,
@@ -71,3 +72,23 @@ def test_the_observer_told_through_its_step_detector_cuts_what_a_push_turns():
     told, declared_told = _push_run(tell=True)
     assert len(declared) == 1 and 2002 <= declared[0] <= 2003 and declared_told == declared
     assert told < 0.5 * untold
+
+
+def test_planned_transients_cut_what_an_observed_push_turns():
+    """``micarosi_disturbance_planned``'s loop in a 2.6 s excerpt with the -100 N push at 2 s,
+    against ``micarosi_disturbance_observed``'s: the push is declared once (3 samples after
+    its onset), one plan is made and solved, and over the second after the onset the
+    platform turns by less than half as much (0.041 against 0.095 deg, measured), the true
+    tensions inside the limits."""
+    events = [{"start": 2.0, "end": 9.0, "wrench": [-100.0, 0, 0, 0, 0, 0]}]
+    runs = {
+        name: _run(ROBOT, 0, None, None, known=False, observed=True, planned=name == "planned",
+                   events=events, duration=2.6).metrics
+        for name in ("observed", "planned")
+    }  # fmt: skip
+    planned, observed = runs["planned"], runs["observed"]
+    assert planned["plans"] == 1 and planned["plans_not_solved"] == 0
+    assert planned["declared_steps"] == 1 and planned["false_alarms"] == 0
+    assert planned["detected_after_ms"] == 3
+    assert planned["event0_start_orient_deg"] < 0.5 * observed["event0_start_orient_deg"]
+    assert ROBOT.tension.min <= planned["min_tension_N"] and planned["max_tension_N"] <= ROBOT.tension.max
