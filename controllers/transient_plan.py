@@ -29,17 +29,17 @@ periods, and predicts what the whole answer does to the robot:
        sum_q |W_r rot_q|^2 + |W_p pos_q|^2 + |W_f (f_q - S f)|^2  +  |W_u u|^2
 
    subject to every predicted cable tension inside ``[f_min + margin, f_max - margin]`` and
-   ``|u| <= max_torque``: a convex quadratic programme (OSQP).  Only the tensions the
-   planned torques reach are bounded (in the first periods, before they arrive through
-   the torque path, the step does what it does); if no plan keeps the margin, the limits
-   themselves are tried, and if none keeps those, the plan adds nothing (``status`` says
-   why) and only the static answer is predicted.  The model is linearised with its
-   viscous friction only (:meth:`cdpr.plant.Plant.drop_dry_friction`): a sliding drum's
-   Coulomb torque has no derivative, and a drum at rest under it would not answer a small
-   torque change at all (at the circle's start that linearisation planned nothing).  Without the tension
-   bound the least-squares optimum slackens cables (it planned -15 N on the MiCaRoSi's
-   -100 N push, and the real loop lost a cable for 6 ms and turned by 0.08 deg;
-   measured): the drums can only pull.
+   ``|u| <= max_torque``: a convex quadratic programme (OSQP).  Without the tension bound
+   the least-squares optimum slackens cables (it planned -15 N on the MiCaRoSi's -100 N
+   push, and the real loop lost a cable for 6 ms and turned by 0.08 deg; measured): the
+   drums can only pull.  Only the tensions the planned torques reach are bounded (in the
+   first periods, before they arrive through the torque path, the step does what it
+   does); if no plan keeps the margin, the limits themselves are tried, and if none keeps
+   those, the plan adds nothing (``status`` says why) and only the static answer is
+   predicted.  The model is linearised with its viscous friction only
+   (:meth:`cdpr.plant.Plant.drop_dry_friction`): a sliding drum's Coulomb torque has no
+   derivative, and a drum at rest under it would not answer a small torque change at all
+   (at the circle's start that linearisation planned nothing).
 3. **The stack does not fight it.**  Added to the stack's torques, the transient moves
    the drums, and the stack's feedback reads that as an error and undoes it (added
    alone, the push's peak went from 0.095 to 0.096 deg; measured).  So for the ``K``
@@ -147,7 +147,8 @@ class TransientPlan:
     position : (K, 3) m, the predicted platform position deviation
     tensions : (K, m) N, the predicted cable tensions
     sensitivity : (m, 3) N/N, the stack's static tensions per N of told force, ``S``
-    status : the QP solver's status (``"solved"`` or what it reports)
+    status : the QP solver's status: ``"solved"``, ``"solved without the margin"`` (only the
+        robot file's limits could be kept) or what the solver reports (no transient then)
     plan_s : wall time of the planning, s
     """
 
@@ -162,11 +163,6 @@ class TransientPlan:
     sensitivity: FloatArray
     status: str
     plan_s: float
-
-    @property
-    def cycles(self) -> int:
-        """Cycles after the onset over which the plan acts, ``K + 1``."""
-        return int(self.motion.shape[0]) + 1
 
     def torque(self, cycle: int) -> FloatArray:
         """Torques (m,) N m to add at ``cycle`` (zero outside the plan)."""
@@ -318,7 +314,8 @@ class StepTransientPlanner:
         A = sp.csc_matrix(np.vstack([Ct[reach], np.eye(nv)]))
         u, status = np.zeros(nv), "not run"
         limits = self.stack.robot.tension
-        for t_lo, t_hi in ((self.f_min, self.f_max), (limits.min, limits.max)):  # margin first
+        bounds = ((self.f_min, self.f_max, ""), (limits.min, limits.max, " without the margin"))
+        for t_lo, t_hi, note in bounds:  # the margin first
             lo = np.concatenate([t_lo - free_t, np.full(nv, -w.max_torque)])
             hi = np.concatenate([t_hi - free_t, np.full(nv, w.max_torque)])
             solver = osqp.OSQP()
@@ -330,6 +327,7 @@ class StepTransientPlanner:
             status = str(res.info.status)
             if status == "solved" and res.x is not None and np.all(np.isfinite(res.x)):
                 u = np.asarray(res.x, dtype=float)
+                status += note
                 break
         else:
             u = np.zeros(nv)  # no feasible plan: the static answer alone
@@ -340,7 +338,7 @@ class StepTransientPlanner:
             samples=L,
             force=f.copy(),
             torques=u.reshape(H, m),
-            motion=Xs[:, 12 : 12 + 2 * m].copy(),
+            motion=Xs[:, lin.angle_rows.start : lin.angle_rows.start + 2 * m].copy(),  # angles, speeds
             rotation=Xs[:, 3:6].copy(),
             position=Xs[:, 0:3].copy(),
             tensions=before + Xs @ Cf.T,

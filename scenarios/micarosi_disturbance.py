@@ -292,10 +292,11 @@ def run_planned(
     """:func:`run_observed` plus, at each step the detector declares, a
     :class:`~controllers.transient_plan.TransientPlan` (:class:`StepTransientPlanner`: the
     observer's model at the declaring sample linearised, the 20-period torque transient that
-    minimises the rotation with every tension kept 5 N above the minimum, and the stack
+    minimises the rotation with every tension kept 5 N inside the limits, and the stack
     handed the measurement less the plan's prediction while it acts).  The same metrics,
     plus ``plans``, ``plan_s_max`` (the longest planning, wall time; the simulated loop waits
-    for it), ``plan_max_torque_Nm`` and ``plans_not_solved``; steps are declared 3 samples
+    for it), ``plan_max_torque_Nm``, ``plans_not_solved`` (no transient then) and
+    ``plans_without_margin`` (only the limits themselves kept); steps are declared 3 samples
     after their onset (:data:`PLANNED_SHORTEST`).  ``max_orient_error_fk_deg`` is here the
     pose the stack is handed (the measurement less the plan's prediction), not the forward
     kinematics of the encoders.  Measured: 0.048 deg and 1.2 mm at most (0.142 deg and
@@ -401,6 +402,8 @@ def _run(
                     told_ring[k] = told_level
                     told_ring.pop(k - detector.longest - 1, None)
                     if len(detector.steps) > declared:
+                        if plans and plans[-1].active(k):  # the detector's refractory period is longer
+                            raise RuntimeError(f"a step declared at cycle {k} while the last plan still acts")
                         _, L, f = detector.steps[-1]
                         told_before = told_ring[k - L]
                         pose = circle(T[k]).pose
@@ -479,7 +482,8 @@ def _run(
         metrics["plans"] = float(len(plans))
         metrics["plan_s_max"] = max((p.plan_s for p in plans), default=0.0)
         metrics["plan_max_torque_Nm"] = max((float(np.abs(p.torques).max()) for p in plans), default=0.0)
-        metrics["plans_not_solved"] = float(sum(p.status != "solved" for p in plans))
+        metrics["plans_not_solved"] = float(sum(not p.status.startswith("solved") for p in plans))
+        metrics["plans_without_margin"] = float(sum(p.status.endswith("margin") for p in plans))
     passed = (
         n_run == n
         and metrics["max_pos_error_m"] <= 0.01
