@@ -547,12 +547,13 @@ def _plot(
         for a in ax:
             a.axvspan(e["start"], min(e["end"], T[-1]), color="0.85")
     variants = {
-        "known": ", every wrench told to the controller",
-        "observed": ", the observer telling it",
-        "planned": ", the observer telling it, transients planned",
+        "known": "\nevery wrench told to the controller",
+        "observed": "\nthe wrench observer telling the controller",
+        "planned": "\nthe wrench observer telling the controller, a torque transient planned per step",
     }
     told = next((v for k, v in variants.items() if name.endswith(k)), "")
-    fig.suptitle(f"MiCaRoSi on the circle (4.33): payload 55-61 s, pushes 122-127 s and 143-155 s{told}")
+    edges = ", ".join(f"{e['start']:g}-{e['end']:g} s" for e in events)
+    fig.suptitle(f"MiCaRoSi on the circle (4.33), external wrenches {edges}{told}")
     fig.tight_layout()
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{name}.png"
