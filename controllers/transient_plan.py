@@ -15,10 +15,10 @@ periods, and predicts what the whole answer does to the robot:
    taken in -- is linearised over one period (:func:`cdpr.linearisation.linearise_period`) and
    augmented with the drives' torque path (:func:`~controllers.wrench_kalman.torque_path`).
    The filters' models, designed at rest at poses 0.06 m apart, are not accurate enough
-   for this: at 26 mm from the nearest, the static answer planned there turned the
-   MiCaRoSi by 0.034 instead of 0.018 deg of yaw 10 ms after the onset (measured), while
-   the model at the moving state predicts the robot's rotation within 10 % over 10 ms
-   (both with the torques held; measured).
+   for this: with the one 26 mm from the robot, the robot turned by 0.034 deg of yaw
+   10 ms after the onset of the -100 N push and its static answer, where that model
+   predicted 0.019 deg; a model at the robot's own pose predicted 0.0247 against
+   0.0253 deg (measured, torques otherwise held).
 2. **The answer.**  With ``X_q`` the augmented state after period ``q`` (period 0 the
    first with the step), the step acts from ``q = 0``, the stack's static answer
    ``rho S f`` (``S`` the tension distribution's sensitivity to a told wrench at the
@@ -42,7 +42,8 @@ periods, and predicts what the whole answer does to the robot:
    (at the circle's start that linearisation planned nothing).
 3. **The stack does not fight it.**  Added to the stack's torques, the transient moves
    the drums, and the stack's feedback reads that as an error and undoes it (added
-   alone, the push's peak went from 0.095 to 0.096 deg; measured).  So for the ``K``
+   alone, two transients left the push's peak where telling alone did: 0.092 and 0.096
+   against 0.0955 deg; measured).  So for the ``K``
    periods of the plan the stack is handed the measurement *minus what the plan
    predicts* (internal model control: the stack's feedback acts on what the model did
    not foresee): the encoder lengths plus ``rho`` times the predicted motor angles
