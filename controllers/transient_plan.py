@@ -145,9 +145,10 @@ class TransientPlan:
     motion : (K, 2m) predicted deviation of the motor angles (rad) and speeds (rad/s) at the
         samples ``onset + 1 + q``, of the step, the stack's static answer and the torques
     rotation : (K, 3) rad, the predicted platform rotation (world rotation vector)
-    position : (K, 3) m, the predicted platform position deviation
     tensions : (K, m) N, the predicted cable tensions
     sensitivity : (m, 3) N/N, the stack's static tensions per N of told force, ``S``
+    rho : (m,) m, the stack's drum radii (length per motor angle)
+    compliance : 1/N, the cable compliance ``1 / (E A)`` the stack's stretch compensation uses
     status : the QP solver's status: ``"solved"``, ``"solved without the margin"`` (only the
         robot file's limits could be kept) or what the solver reports (no transient then)
     plan_s : wall time of the planning, s
@@ -159,9 +160,10 @@ class TransientPlan:
     torques: FloatArray
     motion: FloatArray
     rotation: FloatArray
-    position: FloatArray
     tensions: FloatArray
     sensitivity: FloatArray
+    rho: FloatArray
+    compliance: float
     status: str
     plan_s: float
 
@@ -176,9 +178,7 @@ class TransientPlan:
         """Whether ``cycle``'s sample is inside the plan's prediction."""
         return 0 <= cycle - self.onset - 1 < self.motion.shape[0]
 
-    def measurement(
-        self, meas: Measurement, cycle: int, rho: FloatArray, compliance: float, told_change: FloatArray
-    ) -> Measurement:
+    def measurement(self, meas: Measurement, cycle: int, told_change: FloatArray) -> Measurement:
         """``meas`` (the sample of ``cycle``) less what the plan predicts for it, for the
         stack: lengths ``+ rho theta_pred - l c S df`` (m), speeds ``+ rho omega_pred``
         (m/s), motor angles ``- theta_pred`` (rad), with ``told_change`` (3,) N the force
@@ -189,12 +189,12 @@ class TransientPlan:
             return meas
         m = self.torques.shape[1]
         theta, omega = self.motion[q, :m], self.motion[q, m:]
-        lengths = meas.lengths + rho * theta
-        lengths = lengths - lengths * compliance * (self.sensitivity @ told_change)
+        lengths = meas.lengths + self.rho * theta
+        lengths = lengths - lengths * self.compliance * (self.sensitivity @ told_change)
         return replace(
             meas,
             lengths=lengths,
-            velocities=meas.velocities + rho * omega,
+            velocities=meas.velocities + self.rho * omega,
             motor_angles=meas.motor_angles - theta,
         )
 
@@ -209,8 +209,7 @@ class StepTransientPlanner:
     ) -> None:
         self.stack = stack
         self.weights = TransientWeights() if weights is None else weights
-        self.period = stack.dt
-        self.dead = dead_periods(dead_time, self.period)
+        self.dead = dead_periods(dead_time, stack.dt)
         self.lag = float(lag)
         robot = stack.robot
         self.f_min = float(robot.tension.min) + self.weights.tension_margin
@@ -313,7 +312,7 @@ class StepTransientPlanner:
         reach = np.abs(Ct).max(axis=1) > 1e-9
         free_t = (before + T_free).ravel()[reach]
         A = sp.csc_matrix(np.vstack([Ct[reach], np.eye(nv)]))
-        u, status = np.zeros(nv), "not run"
+        u, status = np.zeros(nv), "not run"  # no feasible plan: the static answer alone
         limits = self.stack.robot.tension
         bounds = ((self.f_min, self.f_max, ""), (limits.min, limits.max, " without the margin"))
         for t_lo, t_hi, note in bounds:  # the margin first
@@ -330,8 +329,6 @@ class StepTransientPlanner:
                 u = np.asarray(res.x, dtype=float)
                 status += note
                 break
-        else:
-            u = np.zeros(nv)  # no feasible plan: the static answer alone
         Xu = cols.reshape(K * N, nv) @ u
         Xs = (free.reshape(K * N, 3) @ f + Xu).reshape(K, N)
         return TransientPlan(
@@ -341,9 +338,10 @@ class StepTransientPlanner:
             torques=u.reshape(H, m),
             motion=Xs[:, lin.angle_rows.start : lin.angle_rows.start + 2 * m].copy(),  # angles, speeds
             rotation=Xs[:, 3:6].copy(),
-            position=Xs[:, 0:3].copy(),
             tensions=before + Xs @ Cf.T,
             sensitivity=S,
+            rho=self.stack.rho.copy(),
+            compliance=self.compliance,
             status=status,
             plan_s=time.perf_counter() - t0,
         )

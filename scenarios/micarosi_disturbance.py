@@ -410,8 +410,7 @@ def _run(
                         plans.append(planner.plan(observer.plant, observer.torque, pose, f, L, k - L))
             plan = plans[-1] if plans and plans[-1].active(k) else None
             if plan is not None and tell is not None:
-                assert planner is not None
-                seen = plan.measurement(meas, k, stack.rho, planner.compliance, (tell - told_before)[:3])
+                seen = plan.measurement(meas, k, (tell - told_before)[:3])
                 o = stack.update(seen, circle(T[k]), tell)
             else:
                 o = stack.update(meas, circle(T[k]), tell)

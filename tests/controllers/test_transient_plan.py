@@ -47,7 +47,7 @@ def _push(planned: bool) -> dict[str, object]:
                 obs.jump(PUSH, L)
                 if planned:
                     plan = planner.plan(obs.plant, obs.torque, circle(k * dt).pose, PUSH, L, ONSET)
-        seen = meas if plan is None else plan.measurement(meas, k, stack.rho, planner.compliance, PUSH)
+        seen = meas if plan is None else plan.measurement(meas, k, PUSH)
         o = stack.update(seen, circle(k * dt), told)
         command = o.command
         if plan is not None:
@@ -106,8 +106,9 @@ def _plan(m: int = 2) -> TransientPlan:
     return TransientPlan(
         onset=10, samples=2, force=np.array([1.0, 0, 0]), torques=np.ones((2, m)),
         motion=np.arange(K * 2 * m, dtype=float).reshape(K, 2 * m) * 1e-3,
-        rotation=np.zeros((K, 3)), position=np.zeros((K, 3)), tensions=np.full((K, m), 50.0),
-        sensitivity=np.array([[1.0, 0, 0], [-1.0, 0, 0]]), status="solved", plan_s=0.0,
+        rotation=np.zeros((K, 3)), tensions=np.full((K, m), 50.0),
+        sensitivity=np.array([[1.0, 0, 0], [-1.0, 0, 0]]), rho=np.array([0.02, 0.02]), compliance=1e-4,
+        status="solved", plan_s=0.0,
     )  # fmt: skip
 
 
@@ -117,10 +118,10 @@ def test_the_measurement_handed_to_the_stack_is_less_what_the_plan_predicts():
         t=0.0, lengths=np.array([1.0, 2.0]), velocities=np.zeros(2), torques=np.zeros(2),
         motor_angles=np.array([0.5, 0.5]),
     )  # fmt: skip
-    rho, c = np.array([0.02, 0.02]), 1e-4
-    assert plan.measurement(meas, 10, rho, c, np.zeros(3)) is meas  # the onset's own sample
-    assert plan.measurement(meas, 15, rho, c, np.zeros(3)) is meas  # past the prediction
-    seen = plan.measurement(meas, 12, rho, c, np.array([10.0, 0, 0]))  # q = 1
+    rho, c = plan.rho, plan.compliance
+    assert plan.measurement(meas, 10, np.zeros(3)) is meas  # the onset's own sample
+    assert plan.measurement(meas, 15, np.zeros(3)) is meas  # past the prediction
+    seen = plan.measurement(meas, 12, np.array([10.0, 0, 0]))  # q = 1
     theta, omega = plan.motion[1, :2], plan.motion[1, 2:]
     l0 = meas.lengths + rho * theta
     np.testing.assert_allclose(seen.lengths, l0 - l0 * c * np.array([10.0, -10.0]), rtol=1e-12)
