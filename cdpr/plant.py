@@ -649,6 +649,28 @@ def _friction(omega: float, direction: float, par: FloatArray, tau_c: float, tau
     return par[_PVISC] * omega + direction * level
 
 
+@numba.njit(cache=True)
+def _reversed_speed(
+    om_start: float, om_end: float, dt: float, inertia: float, tau_c: float, tau_s: float, par: FloatArray
+) -> float:
+    """The end speed (rad/s) of a drum whose speed reversed within a step of ``dt`` s that
+    held its friction direction (``sign(om_start)``, or the drive's at break-away).
+
+    After the crossing (the last ``|om_end| / (|om_start| + |om_end|)`` of the step, the
+    speed taken linear) the held direction pushed the drum on with the friction level
+    instead of braking it: twice that impulse comes off the end speed, the level the
+    Stribeck curve's at the mean speed since the crossing.  If that is more than the speed
+    gained, the drum stopped (0; the next step decides whether it sticks).  Stopping every
+    reversed drum instead loses up to a step's worth of its acceleration at each reversal:
+    on the MiCaRoSi at the 0.125 ms step, 0.014 deg of platform rotation 20 ms after a
+    100 N push whose transient reverses the drums (measured against 1/32 of the step).
+    """
+    after = abs(om_end) / (abs(om_start) + abs(om_end)) * dt
+    level = sliding_friction(0.5 * abs(om_end), 0.0, tau_c, tau_s, par[_POMS], par[_PDELTA])
+    left = abs(om_end) - 2.0 * level * after / inertia
+    return math.copysign(left, om_end) if left > 0.0 else 0.0
+
+
 # a stuck drum on a taut rigid cable: its inertia is taken this many times larger, so the
 # platform along that cable is held (a regularised stick constraint that stays solvable
 # when the stuck cables over-constrain the platform)
@@ -994,9 +1016,11 @@ def _advance(
     are taut (geometrically stretched and pulling -- an active-set loop releases cables
     whose tension would be negative), which drums stick (speed inside the Karnopp window
     ``omega_eps`` and holding torque within the break-away level: ``sign*`` of (3.7)),
-    and the direction of each sliding drum's friction.  A drum whose speed would reverse
-    within a step stopped in it: its speed is set to zero (the kinetic energy removed is
-    booked as friction work) and the next step decides whether it sticks.  Velocity
+    and the direction of each sliding drum's friction.  A drum whose speed reversed within
+    a step passed through zero there: the friction's impulse after the crossing is turned
+    round (:func:`_reversed_speed`; the kinetic energy removed is booked as friction
+    work), or, if that impulse exceeds what it gained, it stopped and the next step
+    decides whether it sticks.  Velocity
     jumps where a cable catches its drum or a drum sticks on a taut cable are inelastic
     impulses.  Updates ``y`` and ``sw`` in place; ``out`` receives the final tensions and
     platform acceleration; returns the energy lost in impulses (J).
@@ -1006,6 +1030,7 @@ def _advance(
     weps = par[_PWEPS]
     base = 13 + 2 * m
     lost = 0.0
+    om_start = np.empty(m)
     for step in range(nsteps):
         ts = t + step * dt
         tau_c, tau_s = schedule_levels(ts, sched[:, 0], sched[:, 1], sched[:, 2], par[_PDRIFT])
@@ -1086,6 +1111,8 @@ def _advance(
                         y[13 + m + i] = 0.0
                 k1 = _rhs(ts, y, tau, False, sw, cab, par, sched, ext, out)
         # classical RK4 with the switching state held (k1 at the step start)
+        for i in range(m):
+            om_start[i] = y[13 + m + i]
         k2 = _rhs(ts + 0.5 * dt, y + 0.5 * dt * k1, tau, elastic, sw, cab, par, sched, ext, out)
         k3 = _rhs(ts + 0.5 * dt, y + 0.5 * dt * k2, tau, elastic, sw, cab, par, sched, ext, out)
         k4 = _rhs(ts + dt, y + dt * k3, tau, elastic, sw, cab, par, sched, ext, out)
@@ -1094,13 +1121,14 @@ def _advance(
         qn = math.sqrt(y[3] ** 2 + y[4] ** 2 + y[5] ** 2 + y[6] ** 2)
         for k in range(3, 7):
             y[k] /= qn
-        # a drum whose friction direction no longer matches its speed stopped in the step
+        # a drum whose friction direction no longer matches its speed reversed in the step
         for i in range(m):
             if tau_s > 0.0 and sw[2, i] != 0.0 and (elastic or sw[0, i] < 0.5):
                 om = y[13 + m + i]
                 if om * sw[2, i] < 0.0:
-                    y[base + 1] += 0.5 * cab[i, _CJM] * om * om
-                    y[13 + m + i] = 0.0
+                    new = _reversed_speed(om_start[i], om, dt, cab[i, _CJM], tau_c, tau_s, par)
+                    y[base + 1] += 0.5 * cab[i, _CJM] * (om * om - new * new)
+                    y[13 + m + i] = new
         if not elastic:
             # taut drums follow their cables exactly (no drift of the constraint)
             l, J, M = _geometry(y, cab, par)
@@ -1512,10 +1540,11 @@ def _advance_fem(
             pred[6 + i] = (om1[i] - om0[i]) / dt
             y[13 + i] = th1[i]
             y[13 + m + i] = om1[i]
-            # a drum whose friction direction no longer matches its speed stopped in the step
+            # a drum whose friction direction no longer matches its speed reversed in the step
             if tau_s > 0.0 and sw[2, i] != 0.0 and om1[i] * sw[2, i] < 0.0:
-                p_fric += 0.5 * cab[i, _CJM] * om1[i] * om1[i]
-                y[13 + m + i] = 0.0
+                new = _reversed_speed(om0[i], om1[i], dt, cab[i, _CJM], tau_c, tau_s, par)
+                p_fric += 0.5 * cab[i, _CJM] * (om1[i] * om1[i] - new * new)
+                y[13 + m + i] = new
             p_damp += diss[i]
             for j in range(n):
                 for k in range(3):
@@ -2223,6 +2252,14 @@ class Plant:
             self.params,
             friction=replace(fr, static=fr.coulomb, schedule_static=fr.schedule_coulomb),
         )
+
+    @property
+    def coulomb_level(self) -> float:
+        """The drivetrains' Coulomb friction level now (N m at the motor, >= 0): the sliding
+        drums' dry friction torque ``sign(omega) tau_c`` of the friction schedule at the
+        plant's time, what a model linearised after :meth:`drop_dry_friction` lacks."""
+        s = self._sched
+        return float(schedule_levels(self.t, s[:, 0], s[:, 1], s[:, 2], float(self._par[_PDRIFT]))[0])
 
     def drop_dry_friction(self) -> None:
         """From now on the drivetrains have their viscous friction only: no Coulomb level, no

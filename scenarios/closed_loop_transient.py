@@ -2,8 +2,8 @@
 
 :mod:`scenarios.step_transient` plans a torque transient that holds a step of
 ``micarosi_disturbance`` within 0.01 deg, open loop from the holding torques and on the
-viscous friction only; replayed with the stiction on, the same torques let 0.17 and
-0.37 deg through.  This scenario asks the question for the loop the robot actually
+viscous friction only; replayed with the stiction on, the same torques let 0.068 and
+0.11 deg through.  This scenario asks the question for the loop the robot actually
 runs: the scenario's stack tracking the circle (4.33) on the simulated robot with its
 full drivetrain friction (stiction and Stribeck curve, which the stack is not told),
 told the step ``known_after`` s after its onset (from then on
@@ -25,14 +25,15 @@ after ``iterations`` steps or the first that finds no better candidate.  Every f
 measured on the loop, not predicted.  The path is sensitive to rounding (the plant is
 not smooth in the torques, and the damping small): the same iteration with the
 sensitivity matrix stored transposed, which changes only the last bits of ``G^T G``,
-stalled at 0.0121 and 0.0227 deg after 6 and 5 steps (measured).  The figures below are
+stalled at 0.0121 and 0.0227 deg after 6 and 5 steps (measured with the plant's earlier
+handling of drum reversals, :func:`cdpr.plant._reversed_speed`).  The figures below are
 thus transients that exist, found by a local method, not an optimum.
 
 **Findings** (``cdpr scenario run micarosi_closed_loop_transient --json``, 150 s here with
-two worker processes, 21 closed-loop iterations of 160 runs): told 2 ms
-late, the stack alone lets the push through by 0.078 deg and the payload by 0.084 deg
+two worker processes, 20 closed-loop iterations of 160 runs): told 2 ms
+late, the stack alone lets the push through by 0.079 deg and the payload by 0.086 deg
 over the second after the onset (steps at 8 s on the circle); with the transient found,
-0.0076 and 0.0093 deg, the largest added torque 1.1 and 1.7 N m, tensions 19--136 N.
+0.0068 and 0.0076 deg, the largest added torque 0.95 and 1.5 N m, tensions 20--140 N.
 So the criterion of ``micarosi_disturbance`` is met at both steps, in the loop and
 with the stiction, by a controller that knows the step 2 ms late (what the encoders
 allow, :func:`scenarios.step_transient.encoder_signal`) and plans the drums' torques

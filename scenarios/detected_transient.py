@@ -3,7 +3,7 @@
 ``micarosi_closed_loop_transient`` holds both steps of ``micarosi_disturbance`` within
 0.01 deg when the stack is told the *true* wrench 2 ms after the onset and adds a
 planned torque transient; ``micarosi_step_detection`` estimates the wrench from the
-drum encoders 2 ms after the onset, to 15--25 N.  This scenario joins the two and asks
+drum encoders 2 ms after the onset, to 14--16 N.  This scenario joins the two and asks
 what the controller gets when it acts on the estimate instead of the truth.
 
 **The chain.**  For each step: :func:`scenarios.step_detection.step_detection` (the
@@ -16,11 +16,12 @@ that cycle on the stack is told the estimate (held constant), and
 the loop whose plant feels the estimate (the controller's belief), then runs the plan
 on the true plant.  ``told`` is the true loop told the estimate without a transient.
 The reference figures (peak over 1 s from the onset at 8 s): the stack told nothing
-lets the push through by 0.24 deg and the payload by 0.22 deg (``_Loop`` told zero);
-told the true wrench 2 ms late, 0.078 and 0.084 deg; plus the transient, 0.0076 and
-0.0093 deg (``cdpr scenario run micarosi_closed_loop_transient``).
+lets the push through by 0.24 deg and the payload by 0.22 deg (``_Loop`` told zero;
+measured with the plant's earlier handling of drum reversals); told the true wrench 2 ms
+late, 0.079 and 0.086 deg; plus the transient, 0.0068 and 0.0076 deg (``cdpr scenario
+run micarosi_closed_loop_transient``).
 
-**The refining detector** (:func:`refined_telling`).  Held, the 2 ms estimate's 17--24 N
+**The refining detector** (:func:`refined_telling`).  Held, the 2 ms estimate's 14--16 N
 error stays.  Instead, every cycle from then on the detector takes a Gauss-Newton step on
 the force that best explains *all* the readings since the onset (the exact-state
 predictor fed the commands actually sent, linearised about the last estimate) and the
@@ -28,9 +29,9 @@ stack is told the new estimate.  The linearisation point matters: about zero, as
 :mod:`scenarios.step_detection` reads the first samples, the stack's own reaction to the
 estimates (tensions for a push that the no-step hypothesis does not have) moves the drums
 far from the no-step run, and the estimate fell from 100 N at 3 ms to 58 N at 4 ms
-(measured).  The transient follows the estimate through :class:`BasisTransient`: plans
-made beforehand for one force per axis (:data:`BASIS_FORCES`), scaled by each cycle's
-estimate.
+(measured with the plant's earlier handling of drum reversals).  The transient follows
+the estimate through :class:`BasisTransient`: plans made beforehand for one force per axis
+(:data:`BASIS_FORCES`), scaled by each cycle's estimate.
 
 **Findings** (``cdpr scenario run micarosi_detected_transient --json``, 95--150 s here with
 two worker processes; peak over 1 s from the onset at 8 s):
@@ -38,29 +39,30 @@ two worker processes; peak over 1 s from the onset at 8 s):
 =========  ===============  ==============  ==========  ===========
 step       estimate         force error     told        plus plan
 =========  ===============  ==============  ==========  ===========
-push       2 ms, full       25 N, 3.7 N m   0.717 deg   0.733 deg
-push       2 ms, force      17 N            0.112 deg   0.086 deg
-push       refined          3.7 / 1.2 N     0.078 deg   0.022 deg
-payload    2 ms, full       20 N, 2.2 N m   0.345 deg   0.361 deg
-payload    2 ms, force      21 N            0.102 deg   0.102 deg
-payload    refined          14 / 8.9 N      0.089 deg   0.043 deg
+push       2 ms, full       15 N, 2.3 N m   0.362 deg   0.403 deg
+push       2 ms, force      15 N            0.125 deg   0.075 deg
+push       refined          4.2 / 0.6 N     0.083 deg   0.012 deg
+payload    2 ms, full       16 N, 2.5 N m   0.405 deg   0.537 deg
+payload    2 ms, force      14 N            0.095 deg   0.066 deg
+payload    refined          5.9 / 1.6 N     0.087 deg   0.013 deg
 =========  ===============  ==============  ==========  ===========
 
-(refined: the error 3 / 5 ms after the onset, 0.2--1.2 N from 10 ms; "plus plan" for
+(refined: the error 3 / 5 ms after the onset, 0.04--0.2 N from 10 ms; "plus plan" for
 the 2 ms estimates is a plan made on the estimate, for the refined one the basis.)
 
 * the full reading's torque, which the steps do not have, makes it worse than telling
-  the stack nothing (0.24 and 0.22 deg): told 3.7 N m, the stack turns the platform;
-* the force reading told is nearly as good as the true wrench told (0.112 and 0.102
-  against 0.078 and 0.084 deg), but a transient planned on it does not survive its
-  error: it holds the belief within 0.010 / 0.014 deg, the true plant at 0.086 / 0.102;
-* refined every cycle the estimate is within 4 N of the push 3 ms after the onset and
-  the told figures equal the truth's (0.078 / 0.089 deg); with the basis the steps stay
-  within 0.022 / 0.043 deg, against 0.0076 / 0.0093 for the basis told the true wrench.
-  What is left is the first milliseconds' estimate, fed through the basis: its
-  cross-axis errors (12--17 N along y at 2 ms) call up the y plan for a force that is
-  not there; with no y plan the same chain held 0.013 / 0.029 deg, and dropping
-  components under 20 N 0.021 / 0.028 deg (both measured, not in this module).  A basis
+  the stack nothing (0.24 and 0.22 deg): told 2.3--2.5 N m, the stack turns the platform;
+* the force reading told is nearly as good as the true wrench told (0.125 and 0.095
+  against 0.079 and 0.086 deg), but a transient planned on it does not survive its
+  error: it holds the belief within 0.0055 / 0.0073 deg, the true plant at 0.075 / 0.066;
+* refined every cycle the estimate is within 4.2 N of the push and 5.9 N of the payload
+  3 ms after the onset and the told figures are the truth's (0.083 / 0.087 deg); with the
+  basis the steps stay within 0.012 / 0.013 deg, against 0.0068 / 0.0076 for the basis
+  told the true wrench.  What is left is the first milliseconds' estimate, fed through
+  the basis: its cross-axis errors call up the y plan for a force that is not there; with
+  no y plan the same chain held 0.013 / 0.029 deg, and dropping components under 20 N
+  0.021 / 0.028 deg (both measured, not in this module, with the plant's earlier
+  handling of drum reversals, when the refined chain held 0.022 / 0.043 deg).  A basis
   weighted by the estimate's confidence, or an estimator of the state as well (this one
   is handed it), is the next step;
 * superposition holds only roughly (see :class:`BasisTransient`), and the basis is
@@ -314,7 +316,8 @@ class BasisTransient:
     :func:`closed_loop_transient` for the force ``f_i`` along axis ``i`` at this pose.
     Superposition is an approximation (the drums' friction is not linear): the x plan
     for -100 N scaled to -80 / -120 / +100 N held those pushes, told exactly, within
-    0.0076 / 0.014 / 0.016 deg (0.061 / 0.092 / 0.075 deg told without it; measured).
+    0.0076 / 0.014 / 0.016 deg (0.061 / 0.092 / 0.075 deg told without it; measured with
+    the plant's earlier handling of drum reversals).
     Called each cycle with the latest estimate, the transient follows it as it refines."""
 
     forces: FloatArray  # (3,) N, the planned force along x, y and z

@@ -7,7 +7,8 @@ step's wrench from the eight drum encoders, 2 ms after the onset.  A black-box p
 (an ARX model of the encoders from their history and the commanded torques, fitted on
 2.8 s of this loop without a step; an experiment outside this module) was too coarse for
 it: its 2-step prediction error on the circle was 18--26 encoder counts RMS (up to 72),
-while the push shows by 26 counts at 2 ms and the payload by 14.  This scenario asks the
+while the push shows by 26 counts at 2 ms and the payload by 14 (measured with the
+plant's earlier handling of drum reversals).  This scenario asks the
 question for the best detector that knows only the identified friction, and so bounds
 what such a detector can do.
 
@@ -38,21 +39,22 @@ one lap of the circle from 5 s, steps at 8 s):
   rounding: 0.29 counts RMS, the 1/sqrt(12) of a uniform rounding error;
 * near the drums' reversals the stiction it does not know leaves up to 14 counts 2 ms
   ahead (3.2 counts RMS over the lap; 7 / 23 / 33 counts at 1 / 3 / 4 ms);
-* 2 ms after the onset the estimate is 114 N along the push (error 25 N) and 60 N along
-  the payload (error 20 N), while the floor's worst is 48 N: a fixed threshold separates
-  both, the payload only by a factor 1.30; 3 ms after the onset by 6.1 and 2.7;
-* the estimates' errors (15--27 N at 2 and 3 ms, mostly across the step) are the
-  stiction too: the real drums that stick answer the step otherwise than the
-  predictor's, which slide;
-* the full estimate also reports a torque the steps do not have (3.7 N m for the push,
-  2.2 N m for the payload at 2 ms; the floor's up to 6.4 N m): the force and torque
+* 2 ms after the onset the estimate is 112 N along the push (error 15 N) and 61 N along
+  the payload (error 16 N), while the floor's worst is 50 N: a fixed threshold separates
+  both, the payload only by a factor 1.24; 3 ms after the onset by 6.1 and 3.2, and the
+  errors have fallen to 4.0 and 5.0 N;
+* the estimates' errors at 2 ms (15--16 N, mostly across the step) are the stiction
+  too: the real drums that stick answer the step otherwise than the predictor's, which
+  slide;
+* the full estimate also reports a torque the steps do not have (2.3 N m for the push,
+  2.5 N m for the payload at 2 ms; the floor's up to 7.0 N m): the force and torque
   columns of ``S_j`` overlap (smallest principal angle 47 deg), so the force's error
-  leaks into the torque.  Told to the stack, such a torque turns the platform (an
-  experiment outside this module: the push's full 2 ms estimate held and told, plus a
-  transient planned on it, let through 0.73 deg, more than telling nothing).  Read
-  force-only (the torque taken as zero, ``force_estimates``) the push is 108 N along
-  (error 17 N) and the payload 54 N (error 21 N) over a floor of 38 N; the same
-  experiment with the push's force-only estimate let through 0.063 deg;
+  leaks into the torque.  Told to the stack, such a torque turns the platform
+  (:mod:`scenarios.detected_transient`: the push's full 2 ms estimate held and told, plus
+  a transient planned on it, let through 0.40 deg, more than telling nothing).  Read
+  force-only (the torque taken as zero, ``force_estimates``) the push is 109 N along
+  (error 15 N) and the payload 53 N (error 14 N) over a floor of 40 N; the same chain
+  with the push's force-only estimate let through 0.075 deg;
 * so the black-box predictor's floor was its model's, not the encoders': a drum-cable
   model with the identified friction sees the steps in time.  A real detector still has
   to estimate the state this predictor is handed (pose, speed, tensions), and near the

@@ -1,8 +1,8 @@
 """Scenario ``micarosi_step_transient``: how little a step may turn the MiCaRoSi, at best.
 
-``micarosi_disturbance`` fails its orientation criterion at the steps (0.33 deg against
+``micarosi_disturbance`` fails its orientation criterion at the steps (0.34 deg against
 0.01 deg), and even told every wrench the moment it starts (``micarosi_disturbance_known``)
-the thesis's stack lets 0.085 deg through.  This scenario asks the physical question
+the thesis's stack lets 0.072 deg through.  This scenario asks the physical question
 beneath: is there *any* sequence of motor torques that holds the platform within 0.01
 deg of rotation after a step of the scenario's wrenches, on the same simulated robot
 (elastic cables, drums, 2 ms torque dead time and 0.58 ms lag, encoder quantisation,
@@ -45,23 +45,26 @@ open-loop plant is unstable.
 2 ms late, the push is held to 0.0037 deg and the payload to 0.0048 deg over the 62 ms
 after the step (1.2 and 1.3 deg with the torques held), tensions inside 5--150 N: the
 robot's mechanics allow the criterion. Replayed open loop with the stiction on, the same
-torques give 0.17 and 0.37 deg: stiction (30 % above the Coulomb level, break-away at
-rest) decides which drums move, so a transient that meets 0.01 deg has to be planned and
-corrected in the loop, from the drums' encoders, which the thesis's stack does not do
-(:mod:`scenarios.closed_loop_transient` does so: 0.0076 and 0.0093 deg in the loop).
-Planned on the plant with stiction directly, the same method reaches 0.005 to 0.010 deg
-for the push and 0.012 to 0.054 deg for the payload, depending on its first trust radius
-and how fast the radius shrinks (measured, 10 to 30 programmes): a local method on a
-non-smooth plant.
+torques give 0.068 and 0.11 deg: the dry friction (stiction 30 % above the Coulomb
+level, break-away at rest, and the Coulomb torque turning round wherever the transient
+reverses a drum) decides how the drums move, so a transient that meets 0.01 deg has to
+be planned and corrected in the loop, from the drums' encoders, which the thesis's stack
+does not do (:mod:`scenarios.closed_loop_transient` does so: 0.0068 and 0.0076 deg in the
+loop).  Planned on the plant with stiction directly, the same method reached 0.005 to
+0.010 deg for the push and 0.012 to 0.054 deg for the payload, depending on its first
+trust radius and how fast the radius shrinks (measured, 10 to 30 programmes, with the
+plant's earlier handling of drum reversals, which stopped every reversed drum: then the
+replay gave 0.17 and 0.12 deg): a local method on a non-smooth plant.
 
 **Why 2 ms.**  The step reaches the drums through the cables at once: with the torques
-held, the push has moved the drums by up to 2, 27 and 117 encoder counts (of 2^20 per
-turn) 1, 2 and 3 ms after its onset, against the same robot without it: four drums at
-1 ms, all eight from 2 ms (the payload: 1, 8 and 34 counts, all eight from 3 ms; full
-friction, :func:`encoder_signal`).  So the encoders show the step in the first sample
-after its onset, and the second resolves it to half a count in 27 (push) or 8
-(payload): ``known_after`` = 2 ms is what an encoder-fed detector can know, not an
-idealisation of it.
+held, the push has moved the drums by up to 0, 14 and 81 encoder counts (of 2^20 per
+turn) 1, 2 and 3 ms after its onset, against the same robot without it: seven drums at
+2 ms, all eight from 3 ms (the payload: 0, 9 and 50 counts, seven drums at 2 ms, all
+eight from 3 ms; full friction, :func:`encoder_signal`).  At a sixteenth of the plant's
+step the push shows by 1 count at 1 ms (measured): the first sample after the onset
+hardly sees it, the second resolves it to half a count in 14 (push) or 9 (payload).
+``known_after`` = 2 ms is what an encoder-fed detector can know, not an idealisation of
+it.
 
 Metrics per wrench (``push``: the -100 N along x of 122 s, ``payload``: the -50 N of 55
 s): ``<name>_orient_deg`` (the peak rotation over the window with the torques found,

@@ -214,6 +214,58 @@ def test_coulomb_friction_stops_a_free_drum_and_it_sticks(fixed_robot: RobotConf
     assert abs(p.energy().balance - b1) < 1e-6
 
 
+def test_a_drum_reversing_inside_a_step_keeps_the_speed_it_gains_after(fixed_robot: RobotConfig) -> None:
+    """A free drum driven by 0.2 N m at 25 Hz against 0.02 N m of Coulomb friction reverses
+    five times in 100 ms, each time inside a 1 ms step.  Its motion at that step must be the
+    motion at 1/64 of it: the step accounts for the friction's direction changing at the
+    crossing (0.0008 rad and 0.011 rad/s apart, measured).  Stopping the drum at every
+    reversal, as the plant did, lost the speed gained after the crossing (0.021 rad and
+    0.79 rad/s apart).  The friction work booked keeps the energy balance."""
+
+    def run(refine: int) -> tuple[np.ndarray, Plant, float]:
+        p = Plant(with_effects(fixed_robot, friction={"coulomb": 0.02, "static": 0.03}))
+        p.break_cable(0)
+        b0, out = p.energy().balance, []
+        for k in range(100):
+            tau = p.hold_torques.copy()
+            tau[0] = 0.2 * math.sin(2 * math.pi * 25 * (k + 0.5) * 1e-3)
+            p.step(tau, internal_step=p.dt / refine)
+            out.append((p.state.motor_angle[0], p.state.motor_velocity[0]))
+        return np.array(out), p, b0
+
+    coarse, p, b0 = run(1)
+    fine, _, _ = run(64)
+    assert p.dt == pytest.approx(1e-3)
+    assert np.abs(np.diff(np.sign(fine[:, 1]))).sum() >= 8  # it does reverse, again and again
+    assert np.abs(coarse[:, 0] - fine[:, 0]).max() < 3e-3
+    assert np.abs(coarse[:, 1] - fine[:, 1]).max() < 0.05
+    e = p.energy()
+    assert e.work_friction > 0.01 and abs(e.balance - b0) < 1e-7
+
+
+def test_elastic_drums_reversing_inside_steps_move_as_at_a_finer_step(robot: RobotConfig) -> None:
+    """The same on the elastic MiCaRoSi: 0.3 N m at 20 Hz on every motor (phases apart) turns
+    the platform by ~1 deg and reverses the drums ~30 times in 100 ms.  At the plant's step
+    and at 1/16 of it the platform stays within 0.00011 deg and the drums within 0.003 rad/s
+    (measured; stopping every reversed drum: 0.0072 deg and 0.48 rad/s)."""
+
+    def run(refine: int) -> np.ndarray:
+        p = Plant(with_effects(robot, cable_elasticity={}, friction={"coulomb": 0.01, "static": 0.013}))
+        m = p.params.m
+        ph = 2 * np.pi * np.arange(m) / m
+        out = []
+        for k in range(100):
+            p.step(p.hold_torques + 0.3 * np.sin(2 * np.pi * 20 * (k + 0.5) * 1e-3 + ph),
+                   internal_step=p.dt / refine)  # fmt: skip
+            out.append(np.concatenate([p.state.pose[3:], p.state.motor_velocity]))
+        return np.array(out)
+
+    coarse, fine = run(1), run(16)
+    assert (np.abs(np.diff(np.sign(fine[:, 3:]), axis=0)) > 0).sum() >= 20
+    assert np.degrees(np.abs(coarse[:, :3] - fine[:, :3]).max()) < 1e-3
+    assert np.abs(coarse[:, 3:] - fine[:, 3:]).max() < 0.05
+
+
 def test_breakaway_first_step_matches_elastic_and_winch_model(fixed_robot: RobotConfig) -> None:
     """At rest above break-away, winch_acceleration and the elastic plant use the friction
     ``tau_s``; the rigid plant's ``_rhs`` uses 0 (``fr`` only set when ``omega != 0``)."""

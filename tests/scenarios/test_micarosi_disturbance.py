@@ -27,10 +27,12 @@ ROBOT = load_robot("micarosi")
 def test_a_push_through_the_origin_turns_the_platform_before_any_torque_answers():
     """With the torques held, the -100 N step along x turns the MiCaRoSi (drums and elastic
     cables couple translation into rotation): hardly at all within the 2.6 ms torque path,
-    past 0.01 deg within 10 ms; growing in between.  No wrench, no rotation."""
+    past 0.01 deg within 10 ms; growing in between.  No wrench, no rotation (to 1e-5 deg:
+    the zero step's run parts from the one without by 1.2e-6 deg at one sample, with the
+    plant's old and new handling of a drum reversing inside a step alike; measured)."""
     early, mid, late = held_torque_rotation(ROBOT, EVENTS[1]["wrench"], (0.002, 0.006, 0.010))
     assert early < 1e-3 < mid < late and late > 0.01
-    assert held_torque_rotation(ROBOT, [0.0] * 6, (0.002, 0.010)) == [0.0, 0.0]
+    assert max(held_torque_rotation(ROBOT, [0.0] * 6, (0.002, 0.005, 0.010))) < 1e-5
 
 
 def test_known_wrench_follows_the_event_table():
