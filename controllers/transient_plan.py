@@ -52,27 +52,55 @@ periods, and predicts what the whole answer does to the robot:
    (``c`` the cable compliance, 1/N), which the true cables reach only through the
    transient.  Without that last term the stack read a pose error of the stretch's
    size and turned the platform by 0.086 deg (a prototype of this module; measured).
+   The correction fades out over the plan's last ``fade`` periods (a raised cosine).  At
+   the plan's end the stack meets what the model left, the torque-driven robot's slow
+   drift with the torques held: cut off at once, it turned the platform by 0.032 deg
+   100 ms after the -100 N push at 2 s on the circle against 0.009 within the plan (the
+   true step told 3 ms after the onset; measured), faded over 40 periods 0.017 deg, and
+   with 40 periods of planned torque instead of 20 (which hold the model still through
+   the tail) 0.0096 deg, the peak then the push's first.
+4. **The drums' Coulomb friction.**  The transient swings the motor speeds by up to
+   10 rad/s about nominal speeds of 1--3 rad/s, so drums reverse, and each reversal turns
+   their sliding friction round: a torque of ``2 tau_c`` (the model's Coulomb level,
+   :attr:`cdpr.plant.Plant.coulomb_level`) that the smooth model lacks.  Open loop, the
+   robot left that model's prediction by 0.016 deg within 25 ms (measured).  Before the
+   plan's first torque arrives (period ``L + dead``) the step and the static answer alone
+   decide which drums reverse, and their friction (:func:`coulomb_deviation`: the share of
+   each period a drum spends reversed) enters the programme as a known torque on the
+   drums.  From then on the plan cancels the friction its own prediction implies, with
+   commands ``dead`` periods ahead and the lag inverted, so that the robot moves as the
+   smooth model predicts: within 0.0022 deg over 25 ms (measured,
+   ``tests/controllers/test_transient_plan.py``).  ``torques`` therefore runs to the end of
+   the prediction.  Putting every reversal into the programme instead, by solving it
+   again with the friction of the last solution, did not converge: the reversals moved
+   between passes and the predicted peak with them (0.025--0.035 deg over six passes on
+   the -100 N push; measured).
 
 On the -100 N push at 2 s on the circle, the true force told 2 ms late, the stack alone
-turns the platform by 0.069 deg and with the plan by 0.027 deg
+turns the platform by 0.083 deg and with the plan by 0.0057 deg
 (``tests/controllers/test_transient_plan.py``); in ``micarosi_disturbance_observed``'s
 loop with the detector's estimates (``micarosi_disturbance_planned``, steps declared 3
-samples after their onset) the peak falls from 0.142 to 0.048 deg.  What the plan does
-not foresee grows to 0.002 deg by 10 ms after the onset and is left to the stack's
-feedback; the estimate's error enters the same way, and it is what matters most: declared
-2 samples after the onset the -100 N push read 17 N along y, and the plan that followed
-it turned the platform by 0.17 deg.
+samples after their onset) the peak falls from 0.140 to 0.047 deg.  Handed the true
+steps at the same samples, the loop holds four of the six edges within 0.01 deg and the
+payload's two at 0.015 and 0.017 deg, where the plan itself predicts 0.015 (a step known
+3 ms late allows no less on this model; measured).  So what is left is the estimate:
+the payload's removal read (7.1, 7.2, 48.0) N for (0, 0, 50) N, and the plan on it let
+0.047 deg through.  The estimate's error counts most where it is largest: declared 2
+samples after the onset the -100 N push read 17 N along y, and the plan that followed it
+turned the platform by 0.17 deg (measured with the plant's earlier handling of drum
+reversals, :func:`cdpr.plant._reversed_speed`).
 
-A plan takes 0.26 s here, median (p99 0.38 s; ``benchmarks/transient_plan.py``): the
-linearisation, 84 periods of the model, 0.05 s of it, the responses and the QP (160
-variables, up to 656 tension rows) the rest; it is not yet a real-time computation.  The
-QP is solved to 1e-4 (OSQP's tolerances): the cost is flat along some torque directions,
-and at 1e-6 the solver took 11 125 iterations (2.5 s) for torques up to 0.12 N m
-different with the same predicted peak rotation within 0.5 % (measured; on the full run
-0.038 against 0.048 deg at most, the edges moving both ways, within the run-to-run
-spread that the stiction gives this scenario).  In simulation the loop waits for it; on a
-robot the linearisation would run in the background along the trajectory and the QP as
-a warm-started MPC.
+A plan takes 0.85 s here, median (p99 1.07 s; ``benchmarks/transient_plan.py``): the
+linearisation, 84 periods of the model, 0.08 s of it, the QP (320 variables, up to 824
+tension rows, dense: OSQP factors it as a sparse problem) about 0.6 s, the responses the
+rest; it is not yet a real-time computation.  The QP is solved to 1e-4 (OSQP's
+tolerances): the cost is flat along some torque directions, and at 1e-6 the solver took
+11 125 iterations (2.5 s) for torques up to 0.12 N m different with the same predicted
+peak rotation within 0.5 % (measured with 20 periods of torque and the plant's earlier
+handling of drum reversals; on the full run 0.038 against 0.048 deg at most, the edges
+moving both ways).  In simulation the loop waits for it; on a robot the linearisation
+would run in the background along the trajectory and the QP as a warm-started MPC, or on
+a dense solver.
 """
 
 from __future__ import annotations
@@ -109,16 +137,19 @@ class TransientWeights:
     tail : periods after the planned torques that the cost still counts
     tension_margin : N inside the robot file's tension limits the plan keeps every cable
     max_torque : N m, the largest planned torque on a motor
+    fade : the last periods of the plan over which the correction handed to the stack
+        fades out (a raised cosine; module docstring, 3.)
     """
 
     rotation: float = 1.0 / math.radians(0.001)
     position: float = 1e4
     tension: float = 0.05
     torque: float = 20.0
-    horizon: int = 20
+    horizon: int = 40
     tail: int = 60
     tension_margin: float = 5.0
     max_torque: float = 3.0
+    fade: int = 40
 
     def __post_init__(self) -> None:
         for name in ("rotation", "position", "tension", "torque", "tension_margin", "max_torque"):
@@ -127,6 +158,8 @@ class TransientWeights:
                 raise ValueError(f"TransientWeights.{name} must be finite and >= 0, got {v}")
         if self.torque <= 0 or self.max_torque <= 0:
             raise ValueError("TransientWeights.torque and max_torque must be > 0 (strict convexity)")
+        if not 0 <= self.fade <= self.horizon + self.tail:
+            raise ValueError(f"fade must be within 0 and horizon + tail periods, got {self.fade}")
         if self.horizon < 1 or self.tail < 0:
             raise ValueError(f"horizon must be >= 1 and tail >= 0 periods, got {self.horizon}, {self.tail}")
 
@@ -141,7 +174,8 @@ class TransientPlan:
     samples : ``L``, the samples after the onset at which the step was declared (the plan's
         torques start at cycle ``onset + L``)
     force : (3,) N, the declared step
-    torques : (H, m) N m, added to the stack's motor torques at cycles ``onset + L + i``
+    torques : (K - L, m) N m, added to the stack's motor torques at cycles ``onset + L + i``:
+        the planned torques (the first ``H``) plus the friction cancellation
     motion : (K, 2m) predicted deviation of the motor angles (rad) and speeds (rad/s) at the
         samples ``onset + 1 + q``, of the step, the stack's static answer and the torques
     rotation : (K, 3) rad, the predicted platform rotation (world rotation vector)
@@ -149,6 +183,9 @@ class TransientPlan:
     sensitivity : (m, 3) N/N, the stack's static tensions per N of told force, ``S``
     rho : (m,) m, the stack's drum radii (length per motor angle)
     compliance : 1/N, the cable compliance ``1 / (E A)`` the stack's stretch compensation uses
+    friction : (K, m) N m, the predicted Coulomb friction torque on the motors less the one at
+        the nominal speeds, in each period (nonzero where the transient reverses a drum)
+    fade : the last periods of the prediction over which :meth:`measurement`'s correction fades
     status : the QP solver's status: ``"solved"``, ``"solved without the margin"`` (only the
         robot file's limits could be kept) or what the solver reports (no transient then)
     plan_s : wall time of the planning, s
@@ -164,6 +201,8 @@ class TransientPlan:
     sensitivity: FloatArray
     rho: FloatArray
     compliance: float
+    friction: FloatArray
+    fade: int
     status: str
     plan_s: float
 
@@ -185,18 +224,35 @@ class TransientPlan:
         told to the stack now less what it was told before the onset.  ``meas`` itself
         outside the plan."""
         q = cycle - self.onset - 1
-        if not 0 <= q < self.motion.shape[0]:
+        P = self.motion.shape[0]
+        if not 0 <= q < P:
             return meas
+        into = q - (P - self.fade)  # periods into the fade
+        weight = 1.0 if into < 0 else 0.5 * (1.0 + math.cos(math.pi * (into + 1) / (self.fade + 1)))
         m = self.torques.shape[1]
-        theta, omega = self.motion[q, :m], self.motion[q, m:]
+        theta, omega = weight * self.motion[q, :m], weight * self.motion[q, m:]
         lengths = meas.lengths + self.rho * theta
-        lengths = lengths - lengths * self.compliance * (self.sensitivity @ told_change)
+        lengths = lengths - weight * lengths * self.compliance * (self.sensitivity @ told_change)
         return replace(
             meas,
             lengths=lengths,
             velocities=meas.velocities + self.rho * omega,
             motor_angles=meas.motor_angles - theta,
         )
+
+
+def coulomb_deviation(omega_nom: FloatArray, deviation: FloatArray, tau_c: float) -> FloatArray:
+    """The Coulomb friction torque on the motors (N m, the sign of a motor torque) less the one
+    at the nominal speeds, per period: ``-tau_c (s_q - sign(omega_nom))`` with ``s_q`` the mean
+    of ``sign(omega)`` over period ``q``, the speed ``omega_nom + deviation`` taken linear
+    between the samples (the onset's deviation is 0).  ``omega_nom`` (m,) rad/s, ``deviation``
+    (K, m) rad/s the predicted speed deviation after each period."""
+    b = omega_nom + deviation
+    a = np.vstack([omega_nom[None], b[:-1]])
+    cross = a * b < 0  # the speed changes sign inside the period: the time share of each
+    mean = np.where(cross, np.sign(b) * (np.abs(b) - np.abs(a)) / np.where(cross, np.abs(a) + np.abs(b), 1.0),
+                    np.sign(a + b))  # fmt: skip
+    return -tau_c * (mean - np.sign(omega_nom))
 
 
 class StepTransientPlanner:
@@ -216,6 +272,16 @@ class StepTransientPlanner:
         self.f_max = float(robot.tension.max) - self.weights.tension_margin
         #: cable compliance 1 / (E A), 1/N: what the stack's stretch compensation uses
         self.compliance = 1.0 / float(robot.cable.axial_stiffness)
+
+    @staticmethod
+    def _respond(F: FloatArray, B: FloatArray, inputs: FloatArray) -> FloatArray:
+        """The states (K, N) after each period of ``X_{q+1} = F X_q + B inputs_q`` from 0."""
+        out = np.empty((inputs.shape[0], F.shape[0]))
+        X = np.zeros(F.shape[0])
+        for q in range(inputs.shape[0]):
+            X = F @ X + B @ inputs[q]
+            out[q] = X
+        return out
 
     def sensitivity(self, pose: npt.ArrayLike) -> FloatArray:
         """The stack's static tensions per N of told force at ``pose`` (m, 3): the tension
@@ -262,6 +328,7 @@ class StepTransientPlanner:
         m, H, L = model.params.m, w.horizon, int(samples)
         K = L + H + w.tail
         S = self.sensitivity(pose)
+        tau_c = model.coulomb_level
         smooth = copy.deepcopy(model)
         smooth.drop_dry_friction()  # drums at rest would not answer (B = 0); sliding, it is constant
         lin = linearise_period(smooth, torque)
@@ -304,13 +371,24 @@ class StepTransientPlanner:
         # the tensions at the onset: the model's now less what the step has done since
         now = np.asarray(model.state.tension, dtype=float) - np.einsum("ij,jc->ic", Cf, free[L - 1]) @ f
         before = np.broadcast_to(now, (K, m))
+        # the drums' Coulomb friction (module docstring, 4.): before the plan's first torque
+        # arrives (period L + dead), the step and the static answer alone decide which drums
+        # reverse, and that friction is a known torque on the drums the programme includes
+        speed = slice(lin.angle_rows.start + m, lin.angle_rows.start + 2 * m)
+        omega_nom = np.asarray(model.state.motor_velocity, dtype=float) - free[L - 1, speed] @ f
+        Bd = np.zeros((N, m))
+        Bd[:n] = lin.B  # a torque on the drums themselves, not through the drives' path
+        first = min(L + self.dead, K)  # the first period a command of the plan acts in
+        d = np.zeros((K, m))
+        d[:first] = coulomb_deviation(omega_nom, (free @ f)[:first, speed], tau_c)
+        Xd = self._respond(F, Bd, d)
         nv = H * m
         P = sp.csc_matrix(np.triu(Psi.T @ Psi + w.torque**2 * np.eye(nv)))
-        q_lin = Psi.T @ r0
+        q_lin = Psi.T @ (r0 + rows(Xd[:, :, None], None)[:, 0])
         # bound only the tensions the planned torques reach (before they arrive, through the
         # torque path, the step's first periods are what they are)
         reach = np.abs(Ct).max(axis=1) > 1e-9
-        free_t = (before + T_free).ravel()[reach]
+        free_t = (before + T_free + Xd @ Cf.T).ravel()[reach]
         A = sp.csc_matrix(np.vstack([Ct[reach], np.eye(nv)]))
         u, status = np.zeros(nv), "not run"  # no feasible plan: the static answer alone
         limits = self.stack.robot.tension
@@ -329,19 +407,32 @@ class StepTransientPlanner:
                 u = np.asarray(res.x, dtype=float)
                 status += note
                 break
-        Xu = cols.reshape(K * N, nv) @ u
-        Xs = (free.reshape(K * N, 3) @ f + Xu).reshape(K, N)
+        commands = np.zeros((K, m))
+        commands[L : L + H] = u.reshape(H, m)
+        Xs = free @ f + self._respond(F, G, commands) + self._respond(F, Bd, d)
+        # from period ``first`` on, the Coulomb torque the predicted speeds imply is cancelled
+        # by commands ``dead`` periods ahead, the lag inverted: the robot then moves as the
+        # smooth model predicts; the prediction keeps the cancellation's own (model) effect
+        d[first:] = coulomb_deviation(omega_nom, Xs[:, speed], tau_c)[first:]
+        wanted = np.zeros((K + 1, m))  # the delivered torque deviation, from period first - 1
+        wanted[first:K] = -d[first:]
+        a = math.exp(-lin.period / self.lag) if self.lag > 0 else 0.0
+        for q in range(first, K):  # commands at the cycles onset + q - dead
+            commands[q - self.dead] += (wanted[q] - a * wanted[q - 1]) / (1.0 - a)
+        Xs = free @ f + self._respond(F, G, commands) + self._respond(F, Bd, d)
         return TransientPlan(
             onset=int(onset),
             samples=L,
             force=f.copy(),
-            torques=u.reshape(H, m),
+            torques=commands[L:],
             motion=Xs[:, lin.angle_rows.start : lin.angle_rows.start + 2 * m].copy(),  # angles, speeds
             rotation=Xs[:, 3:6].copy(),
             tensions=before + Xs @ Cf.T,
             sensitivity=S,
             rho=self.stack.rho.copy(),
             compliance=self.compliance,
+            friction=d,
+            fade=w.fade,
             status=status,
             plan_s=time.perf_counter() - t0,
         )

@@ -48,13 +48,13 @@ leave out every event and the 3 s after it: the tracking accuracy on the circle.
 +-0.001 deg, converged in < 0.5 s.
 
 Away from the events the circle is held within 0.0076 deg and 0.10 mm (160 s, measured;
-0.018 deg between the events, under the -100 N push).  It was 0.0123 deg with the
+0.019 deg between the events, under the -100 N push).  It was 0.0123 deg with the
 stretch correction on the plain low-passed tensions: in some laps the filter's lag (up
 to 1.7 N on one cable, against the true tensions) read as 0.009 deg of yaw in the
 forward kinematics, and the stack held that pose.
 
-Why the orientation stays above 0.01 deg at the events (measured: 0.33 deg peak at the
-payload step, 0.14-0.31 deg at the push steps, 0.0115 deg RMS): the drums are in the
+Why the orientation stays above 0.01 deg at the events (measured: 0.34 deg peak at the
+payload step, 0.15-0.31 deg at the push steps, 0.0116 deg RMS): the drums are in the
 platform's dynamics. With ``i / rho^2 = 0.39 kg`` per cable the effective mass ``M + J^T
 diag(i / rho^2) J`` is far from block-diagonal on the MiCaRoSi (its platform points sit
 +-0.11 m above and below the origin), so a force through the origin also turns the
@@ -63,11 +63,12 @@ of the circle (``(M + J^T M_d J)^{-1} F``), and a step of cable tension can only
 the platform through the drum-on-cable mode (~60 Hz). The bound: the scenario
 ``micarosi_disturbance_known`` tells the stack every wrench the moment it starts (an
 ideal disturbance observer; the cancelling torques still take the 2 ms torque path): it
-keeps the position within 1.0 mm and still turns the platform by up to 0.085 deg at a
-step (measured; 0.19 deg with the plain low-passed stretch tensions), so no estimate of
+keeps the position within 1.0 mm and still turns the platform by up to 0.072 deg at a
+step (measured; 0.19 deg with the plain low-passed stretch tensions and the plant's
+earlier handling of drum reversals), so no estimate of
 the pushes fed to this stack reaches 0.01 deg. The time scale is the reason: with the
-torques held, the -100 N step alone turns the platform by 0.001 deg after 3 ms, 0.012
-deg after 6 ms and 0.045 deg after 10 ms (the 50 N payload: 0.0015 / 0.016 / 0.058 deg;
+torques held, the -100 N step alone turns the platform by 0.0012 deg after 3 ms, 0.013
+deg after 6 ms and 0.049 deg after 10 ms (the 50 N payload: 0.0015 / 0.016 / 0.056 deg;
 :func:`held_torque_rotation`), so the cancelling tensions must be on the platform within
 about 5 ms of the start, while this stack's answer takes the sample (up to 1 ms), the
 2.6 ms torque path and then the drum-on-cable mode (a quarter period ~4 ms) to arrive.
@@ -77,25 +78,28 @@ beyond the thesis's stack; the robot allows it: the scenario ``micarosi_step_tra
 knowing the step 2 ms after its onset, holds the push to 0.0037 deg and the payload to
 0.0048 deg (with the drivetrain's viscous friction), and ``micarosi_closed_loop_transient``
 (:mod:`scenarios.closed_loop_transient`) does it in the loop, stiction on: this stack
-told the step 2 ms late plus a planned 20 ms torque transient holds the push to 0.0076
-deg and the payload to 0.0093 deg; ``micarosi_step_detection`` (:mod:`scenarios.step_detection`)
+told the step 2 ms late plus a planned 20 ms torque transient holds the push to 0.0068
+deg and the payload to 0.0076 deg; ``micarosi_step_detection`` (:mod:`scenarios.step_detection`)
 shows that a drum-cable model with the identified friction, handed the robot's state,
 finds both steps in the encoders 2 ms after their onset, and ``micarosi_detected_transient``
 (:mod:`scenarios.detected_transient`) closes the chain: that detector refined every cycle,
-told to this stack, plus per-axis transients scaled by it, holds the push to 0.022 deg and
-the payload to 0.043 deg, and ``micarosi_disturbance_observed`` puts a real-time
+told to this stack, plus per-axis transients scaled by it, holds the push to 0.012 deg and
+the payload to 0.013 deg, and ``micarosi_disturbance_observed`` puts a real-time
 disturbance observer into this scenario's loop (a Kalman filter on the drum-cable model,
 :mod:`controllers.wrench_kalman`, 0.1 ms a cycle): it finds the steps within 3 ms with no
-false alarm and, told to this stack, lowers the peaks from 0.33 to 0.14 deg and from 8.9
-to 1.6 mm (telling the wrench without a planned transient, whose bound is the 0.085 deg of
+false alarm and, told to this stack, lowers the peaks from 0.34 to 0.14 deg and from 8.9
+to 1.5 mm (telling the wrench without a planned transient, whose bound is the 0.072 deg of
 ``micarosi_disturbance_known``), and ``micarosi_disturbance_planned`` adds, at each declared
 step, a torque transient planned on the observer's model linearised where the robot is, as a
 QP with tension bounds (:mod:`controllers.transient_plan`), the stack handed the
-measurement less the plan's prediction while it acts, steps declared 3 samples after
-their onset: 0.048 deg and 1.2 mm at most, every edge at 0.019-0.048 deg (a plan takes
-0.26 s, not yet real time). With pushes that rise over
-0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts, with
-the plain low-passed stretch tensions). The criterion is kept as the issue states it, so the scenario reports
+measurement less the plan's prediction while it acts, the drums' Coulomb friction
+cancelled where the transient reverses them, steps declared 3 samples after their onset:
+0.047 deg and 1.2 mm at most, every edge at 0.011-0.047 deg, the worst where the estimate
+is worst (a plan takes 0.85 s, not yet real time; handed the true steps at the same
+samples, 0.017 deg, four of the six edges within 0.01 deg).  With pushes that rise
+over 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts,
+with the plain low-passed stretch tensions and the plant's earlier handling of drum
+reversals).  The criterion is kept as the issue states it, so the scenario reports
 ``passed: false`` on orientation."""
 
 from __future__ import annotations
@@ -273,11 +277,12 @@ def run_observed(
     ``observer_floor_N`` (the largest estimated force from 1 s on outside the events and
     the 0.2 s after each), ``declared_steps``, ``false_alarms`` (steps declared more than
     20 ms after any start or end of an event), ``detected_after_ms`` (the longest time from
-    an event's start or end to its step's declaration).  Measured: 0.142 deg and 1.6 mm at
-    most (0.333 deg and 8.9 mm told nothing, 0.085 deg and 1.0 mm told every wrench at its
+    an event's start or end to its step's declaration).  Measured: 0.140 deg and 1.5 mm at
+    most (0.336 deg and 8.9 mm told nothing, 0.072 deg and 1.0 mm told every wrench at its
     onset), the six steps declared 2-3 ms after their onsets, no false alarm, the floor
-    11.3 N.  Telling the Kalman estimate itself (low-passed, while it stayed above 30 N)
-    gave 0.206 deg: it takes 5 ms and more to follow a step (measured)."""
+    12.4 N.  Telling the Kalman estimate itself (low-passed, while it stayed above 30 N)
+    gave 0.206 deg: it takes 5 ms and more to follow a step (measured with the plant's
+    earlier handling of drum reversals)."""
     return _run(robot, seed, out, drive, known=False, observed=True)
 
 
@@ -291,18 +296,20 @@ def run_planned(
 ) -> ScenarioResult:
     """:func:`run_observed` plus, at each step the detector declares, a
     :class:`~controllers.transient_plan.TransientPlan` (:class:`StepTransientPlanner`: the
-    observer's model at the declaring sample linearised, the 20-period torque transient that
+    observer's model at the declaring sample linearised, the 40-period torque transient that
     minimises the rotation with every tension kept 5 N inside the limits, and the stack
     handed the measurement less the plan's prediction while it acts).  The same metrics,
     plus ``plans``, ``plan_s_max`` (the longest planning, wall time; the simulated loop waits
     for it), ``plan_max_torque_Nm``, ``plans_not_solved`` (no transient then) and
-    ``plans_without_margin`` (only the limits themselves kept); steps are declared 3 samples
+    ``plans_without_margin`` (only the limits themselves kept), ``plans_superseded`` (plans a
+    later declaration cut short: the new plan, made where the robot then is, replaces the
+    one acting; none here, the events are seconds apart); steps are declared 3 samples
     after their onset (:data:`PLANNED_SHORTEST`).  ``max_orient_error_fk_deg`` is here the
     pose the stack is handed (the measurement less the plan's prediction), not the forward
-    kinematics of the encoders.  Measured: 0.048 deg and 1.2 mm at most (0.142 deg and
-    1.6 mm observed without plans), the six edges at 0.019, 0.024 (payload on, off),
-    0.020, 0.044 (-100 N), 0.031, 0.048 deg (+100 N; observed: 0.142, 0.104, 0.050, 0.101,
-    0.108, 0.094), six plans, each within 0.23 s, no false alarm, tensions 8.3-144 N."""
+    kinematics of the encoders.  Measured: 0.047 deg and 1.2 mm at most (0.140 deg and
+    1.5 mm observed without plans), the six edges at 0.018, 0.047 (payload on, off),
+    0.019, 0.013 (-100 N), 0.011, 0.022 deg (+100 N; observed: 0.140, 0.125, 0.055, 0.116,
+    0.104, 0.072), six plans, each within 0.5 s, no false alarm, tensions 8.5-141 N."""
     return _run(robot, seed, out, drive, known=False, observed=True, planned=True)
 
 
@@ -310,9 +317,9 @@ def run_planned(
 #: step.  A plan follows the declared force, errors included, so it pays to wait: declared
 #: at 2 samples the -100 N push read (-104.7, -17.0, -3.0) N and the plan turned the platform
 #: by 0.170 deg; at 3 samples (-103.3, 1.4, 2.8) N and 0.018 deg; over the whole run the
-#: peak fell from 0.170 to 0.038 deg (measured, the QP then solved to 1e-6).  (On the
-#: linearised robot a step known 3 ms late allows 0.013 deg, 2 ms late 0.008 deg: an exact
-#: 2 ms estimate would be better.)
+#: peak fell from 0.170 to 0.038 deg (measured, the QP then solved to 1e-6, with the plant's
+#: earlier handling of drum reversals).  (On the linearised robot a step known 3 ms late
+#: allows 0.013 deg, 2 ms late 0.008 deg: an exact 2 ms estimate would be better.)
 PLANNED_SHORTEST = 3
 
 #: The drives' torque path as the controller knows it: dead time and lag (s), module docstring.
@@ -386,6 +393,7 @@ def _run(
     estimate = np.zeros((n if observed else 0, 6))
     planner = StepTransientPlanner(stack, *TORQUE_PATH) if planned else None
     plans: list[TransientPlan] = []
+    superseded = 0  # plans a later declaration cut short
     told_ring: dict[int, np.ndarray] = {}  # the force told at recent cycles
     told_level = told_before = np.zeros(6)
     drv.start()
@@ -401,9 +409,8 @@ def _run(
                 if planner is not None:
                     told_ring[k] = told_level
                     told_ring.pop(k - detector.longest - 1, None)
-                    if len(detector.steps) > declared:
-                        if plans and plans[-1].active(k):  # the detector's refractory period is longer
-                            raise RuntimeError(f"a step declared at cycle {k} while the last plan still acts")
+                    if len(detector.steps) > declared:  # a new plan supersedes one still acting
+                        superseded += bool(plans and plans[-1].active(k))
                         _, L, f = detector.steps[-1]
                         told_before = told_ring[k - L]
                         pose = circle(T[k]).pose
@@ -483,6 +490,7 @@ def _run(
         metrics["plan_max_torque_Nm"] = max((float(np.abs(p.torques).max()) for p in plans), default=0.0)
         metrics["plans_not_solved"] = float(sum(not p.status.startswith("solved") for p in plans))
         metrics["plans_without_margin"] = float(sum(p.status.endswith("margin") for p in plans))
+        metrics["plans_superseded"] = float(superseded)
     passed = (
         n_run == n
         and metrics["max_pos_error_m"] <= 0.01

@@ -11,7 +11,12 @@ import pytest
 
 from cdpr.config import load_robot
 from cdpr.signals import Measurement
-from controllers.transient_plan import StepTransientPlanner, TransientPlan, TransientWeights
+from controllers.transient_plan import (
+    StepTransientPlanner,
+    TransientPlan,
+    TransientWeights,
+    coulomb_deviation,
+)
 from drivers.factory import simulated_plant
 from scenarios.micarosi_disturbance import TORQUE_PATH, _angle_deg, circle, circle_loop, circle_observer
 
@@ -70,7 +75,9 @@ def test_the_plan_keeps_every_predicted_tension_above_the_bound_and_is_solved(ru
     plan = runs["planned"]["plan"]
     assert isinstance(plan, TransientPlan) and plan.status == "solved"
     assert plan.tensions.min() >= runs["planned"]["f_min"] - 0.05  # the QP's tolerance
-    assert plan.torques.shape == (20, ROBOT.m) and 0.1 < np.abs(plan.torques).max() <= 3.0
+    assert plan.torques.shape == (plan.motion.shape[0] - L, ROBOT.m)  # the friction's to the end
+    H = TransientWeights().horizon  # the planned torques; after them the friction's cancellation
+    assert 0.1 < np.abs(plan.torques[:H]).max() <= 3.0 and np.abs(plan.torques[H:]).max() < 0.03
     # the step and the stack's static answer alone would take a cable below it (why the bound)
     assert plan.tensions.max() < ROBOT.tension.max
 
@@ -93,11 +100,12 @@ def test_the_linearised_robot_predicts_the_rotation_of_the_first_milliseconds(ru
     assert err.max() < 0.003
 
 
-def test_the_planned_transient_cuts_what_the_push_turns(runs):
+def test_the_planned_transient_holds_the_push_within_the_criterion(runs):
     """Told the true force 2 ms late, the stack alone lets the push turn the platform by
-    0.069 deg; with the plan, 0.027 deg (measured), tensions inside the robot file's limits."""
+    0.083 deg over the 0.3 s after its onset; with the plan, 0.0057 deg (measured): within
+    ``micarosi_disturbance``'s 0.01 deg, tensions inside the robot file's limits."""
     told, planned = runs["told"]["peak"], runs["planned"]["peak"]
-    assert planned < 0.5 * told and planned < 0.035, (told, planned)
+    assert planned < 0.01 < told, (told, planned)
     assert runs["planned"]["low"] >= ROBOT.tension.min
 
 
@@ -108,7 +116,7 @@ def _plan(m: int = 2) -> TransientPlan:
         motion=np.arange(K * 2 * m, dtype=float).reshape(K, 2 * m) * 1e-3,
         rotation=np.zeros((K, 3)), tensions=np.full((K, m), 50.0),
         sensitivity=np.array([[1.0, 0, 0], [-1.0, 0, 0]]), rho=np.array([0.02, 0.02]), compliance=1e-4,
-        status="solved", plan_s=0.0,
+        friction=np.zeros((K, m)), fade=0, status="solved", plan_s=0.0,
     )  # fmt: skip
 
 
@@ -130,6 +138,73 @@ def test_the_measurement_handed_to_the_stack_is_less_what_the_plan_predicts():
     np.testing.assert_array_equal(plan.torque(12), np.ones(2))
     np.testing.assert_array_equal(plan.torque(14), np.zeros(2))
     assert plan.active(11) and not plan.active(10) and not plan.active(15)
+
+
+def test_coulomb_deviation_is_the_time_share_of_the_reversed_friction():
+    tau_c = 0.01
+    nom = np.array([1.0, -2.0, 0.5])
+    dev = np.array([[-2.0, 0.0, 0.0], [-2.0, 4.0, 0.0], [0.0, 4.0, -1.0]])  # speeds after each period
+    d = coulomb_deviation(nom, dev, tau_c)
+    # drum 0: 1 -> -1 in period 0 (half of it reversed), reversed through period 1, back at 1
+    # in period 2 (1 -> -1 -> 1: half); drum 1: -2 -> -2 -> 2 (period 1, half) -> 2; drum 2:
+    # 0.5 -> 0.5 -> 0.5 -> -0.5 (period 2, half).  A reversal from + adds +2 tau_c (the
+    # friction on a motor is -tau_c sign(omega)); the onset's deviation is 0
+    np.testing.assert_allclose(
+        d, tau_c * np.array([[1.0, 0, 0], [2.0, -1.0, 0], [1.0, -2.0, 1.0]]), atol=1e-15
+    )
+    assert np.all(coulomb_deviation(nom, np.zeros((4, 3)), tau_c) == 0.0)
+
+
+def test_the_plan_predicts_the_robot_for_25_ms_with_the_drums_coulomb_friction():
+    """Open loop (the stack's commands of a run without the push replayed, plus the static
+    answer and the plan, nothing fed back), the robot must move as the plan predicts.  The
+    transient reverses drums (their speeds swing by up to 10 rad/s about 1--3 rad/s), and
+    each reversal turns the sliding friction round: the plan includes the reversals before
+    its first torque arrives and cancels those after, and the robot stays within 0.0022 deg
+    of the prediction over 25 ms (measured; most of it yaw, growing steadily from ~10 ms,
+    likely drum 0: it is at its reversal on the circle here, at rest under stiction in the
+    run without the push, which the plan does not model).  The plan on the viscous model
+    alone, without either, was off by 0.016 deg."""
+    dt = ROBOT.sample_times.control
+    drive, stack = circle_loop(ROBOT, {"events": []}, 0)
+    plant = simulated_plant(drive)
+    base, rot0 = [], []
+    for k in range(ONSET + 30):
+        meas = drive.read()
+        rot0.append(plant.state.pose[3:].copy())
+        o = stack.update(meas, circle(k * dt), None)
+        drive.write(o.command)
+        base.append(o.command)
+    drive, stack = circle_loop(
+        ROBOT, {"events": [{"start": ONSET * dt, "end": 9.0, "wrench": [*PUSH, 0, 0, 0]}]}, 0
+    )
+    obs, plant = circle_observer(ROBOT, stack), simulated_plant(drive)
+    planner = StepTransientPlanner(stack, *TORQUE_PATH)
+    plan: TransientPlan | None = None
+    err, pred = [], []
+    for k in range(ONSET + 27):
+        meas = drive.read()
+        obs.correct(meas.motor_angles)
+        if plan is not None:
+            q = k - ONSET - 1
+            err.append(np.degrees(np.linalg.norm(plant.state.pose[3:] - rot0[k] - plan.rotation[q])))
+            pred.append(np.degrees(np.linalg.norm(plan.rotation[q])))
+        if k < ONSET + L:
+            command = stack.update(meas, circle(k * dt), None).command
+        else:
+            if k == ONSET + L:
+                obs.jump(PUSH, L)
+                plan = planner.plan(obs.plant, obs.torque, circle(k * dt).pose, PUSH, L, ONSET)
+            assert plan is not None
+            static = stack.rho * (plan.sensitivity @ PUSH)
+            command = replace(base[k], setpoints=base[k].setpoints + static + plan.torque(k))
+        drive.write(command)
+        obs.predict(command.setpoints)
+    assert (
+        plan is not None and np.abs(plan.friction).max() > 0.5 * 2 * obs.plant.coulomb_level
+    )  # drums reverse
+    assert max(pred) > 0.005, pred  # a prediction that says something
+    assert max(err) < 0.004, err
 
 
 def test_bad_weights_and_steps_are_refused():

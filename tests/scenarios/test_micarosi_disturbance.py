@@ -68,8 +68,8 @@ def _push_run(tell: bool) -> tuple[float, list[int]]:
 def test_the_observer_told_through_its_step_detector_cuts_what_a_push_turns():
     """``micarosi_disturbance_observed`` in a 2.5 s excerpt: the push is declared once, 2 or
     3 ms after its onset (the sample at cycle 2000 is the last before it), and told, the
-    stack lets the platform turn by well under half of what it turns untold (0.095 against
-    0.242 deg, measured)."""
+    stack lets the platform turn by well under half of what it turns untold (0.118 against
+    0.243 deg, measured)."""
     untold, declared = _push_run(tell=False)
     told, declared_told = _push_run(tell=True)
     assert len(declared) == 1 and 2002 <= declared[0] <= 2003 and declared_told == declared
@@ -80,8 +80,8 @@ def test_planned_transients_cut_what_an_observed_push_turns():
     """``micarosi_disturbance_planned``'s loop in a 2.6 s excerpt with the -100 N push at 2 s,
     against ``micarosi_disturbance_observed``'s: the push is declared once (3 samples after
     its onset), one plan is made and solved, and over the second after the onset the
-    platform turns by less than half as much (0.041 against 0.095 deg, measured), the true
-    tensions inside the limits."""
+    platform turns by less than a fifth as much (0.0094 against 0.118 deg, measured: within
+    the criterion's 0.01 deg at this step), the true tensions inside the limits."""
     events = [{"start": 2.0, "end": 9.0, "wrench": [-100.0, 0, 0, 0, 0, 0]}]
     runs = {
         name: _run(ROBOT, 0, None, None, known=False, observed=True, planned=name == "planned",
@@ -92,5 +92,5 @@ def test_planned_transients_cut_what_an_observed_push_turns():
     assert planned["plans"] == 1 and planned["plans_not_solved"] == 0
     assert planned["declared_steps"] == 1 and planned["false_alarms"] == 0
     assert planned["detected_after_ms"] == 3
-    assert planned["event0_start_orient_deg"] < 0.5 * observed["event0_start_orient_deg"]
+    assert planned["event0_start_orient_deg"] < 0.2 * observed["event0_start_orient_deg"]
     assert ROBOT.tension.min <= planned["min_tension_N"] and planned["max_tension_N"] <= ROBOT.tension.max
