@@ -75,17 +75,25 @@ periods, and predicts what the whole answer does to the robot:
    again with the friction of the last solution, did not converge: the reversals moved
    between passes and the predicted peak with them (0.025--0.035 deg over six passes on
    the -100 N push; measured).
+5. **Re-plans.**  A step declared 3 samples after its onset is estimated from 3 samples;
+   one sample later :class:`~controllers.wrench_kalman.WrenchStepDetector` (``refine``)
+   fits it again on 4, and :meth:`StepTransientPlanner.plan` with ``previous`` plans anew
+   on that estimate: the torques already sent stay, the stack was told the first estimate
+   until then, and the linearisation is the first plan's.  On the MiCaRoSi's six edges the
+   estimates' errors fell from 1.7--10.3 N to 2.4--3.3 N (measured), and a re-plan costs
+   the QP alone.
 
 On the -100 N push at 2 s on the circle, the true force told 2 ms late, the stack alone
 turns the platform by 0.083 deg and with the plan by 0.0057 deg
 (``tests/controllers/test_transient_plan.py``); in ``micarosi_disturbance_observed``'s
 loop with the detector's estimates (``micarosi_disturbance_planned``, steps declared 3
-samples after their onset) the peak falls from 0.140 to 0.047 deg.  Handed the true
-steps at the same samples, the loop holds four of the six edges within 0.01 deg and the
-payload's two at 0.015 and 0.017 deg, where the plan itself predicts 0.015 (a step known
-3 ms late allows no less on this model; measured).  So what is left is the estimate:
-the payload's removal read (7.1, 7.2, 48.0) N for (0, 0, 50) N, and the plan on it let
-0.047 deg through.  The estimate's error counts most where it is largest: declared 2
+samples after their onset and re-planned a sample later) the peak falls from 0.140 to
+0.019 deg (0.047 deg without the re-plans, where the payload's removal read (7.1, 7.2,
+48.0) N for (0, 0, 50) N).  Handed the true steps at the declaring samples, the loop holds
+four of the six edges within 0.01 deg and the payload's two at 0.015 and 0.017 deg,
+where the plan itself predicts 0.015 (a step known 3 ms late allows no less on this
+model; measured), so the re-planned loop is near what knowing the step at 3 ms allows.
+The estimate's error counts most where it is largest: declared 2
 samples after the onset the -100 N push read 17 N along y, and the plan that followed it
 turned the platform by 0.17 deg (measured with the plant's earlier handling of drum
 reversals, :func:`cdpr.plant._reversed_speed`).
@@ -180,6 +188,8 @@ class TransientPlan:
         samples ``onset + 1 + q``, of the step, the stack's static answer and the torques
     rotation : (K, 3) rad, the predicted platform rotation (world rotation vector)
     tensions : (K, m) N, the predicted cable tensions
+    told : (K, 3) N, the force the stack is told in each period as the plan assumes (0 before
+        the first declaration, then each declared or refined estimate from its sample on)
     sensitivity : (m, 3) N/N, the stack's static tensions per N of told force, ``S``
     rho : (m,) m, the stack's drum radii (length per motor angle)
     compliance : 1/N, the cable compliance ``1 / (E A)`` the stack's stretch compensation uses
@@ -198,6 +208,7 @@ class TransientPlan:
     motion: FloatArray
     rotation: FloatArray
     tensions: FloatArray
+    told: FloatArray
     sensitivity: FloatArray
     rho: FloatArray
     compliance: float
@@ -255,6 +266,27 @@ def coulomb_deviation(omega_nom: FloatArray, deviation: FloatArray, tau_c: float
     return -tau_c * (mean - np.sign(omega_nom))
 
 
+@dataclass
+class _Linear:
+    """The robot linearised for one step's plans (:meth:`StepTransientPlanner._linearise`):
+    the one-period map with the torque path ``F, G`` and the step's ``Ea`` (N, 3), the drums'
+    own torque input ``Bd`` (N, m), the tensions ``Cf`` (m, N), the motor angles' first row,
+    the period (s), the stack's sensitivity ``S`` (m, 3), the Coulomb level (N m) and the
+    tensions (N) and motor speeds (rad/s) at the onset (the first plan sets the last two)."""
+
+    F: FloatArray
+    G: FloatArray
+    Ea: FloatArray
+    Bd: FloatArray
+    Cf: FloatArray
+    angles: int
+    period: float
+    S: FloatArray
+    tau_c: float
+    tension: FloatArray
+    speed: FloatArray
+
+
 class StepTransientPlanner:
     """Plans :class:`TransientPlan` s for ``stack`` (whose ``td``, ``kin`` and ``rho`` give
     the static answer) on the drives' torque path ``dead_time`` / ``lag`` (s); see the module
@@ -272,6 +304,7 @@ class StepTransientPlanner:
         self.f_max = float(robot.tension.max) - self.weights.tension_margin
         #: cable compliance 1 / (E A), 1/N: what the stack's stretch compensation uses
         self.compliance = 1.0 / float(robot.cable.axial_stiffness)
+        self._last: tuple[int, _Linear] | None = None  # the last first plan's onset and model
 
     @staticmethod
     def _respond(F: FloatArray, B: FloatArray, inputs: FloatArray) -> FloatArray:
@@ -302,32 +335,9 @@ class StepTransientPlanner:
             S[:, i] = st.td(A, w0 - e)[0] - base  # told +e: the cables are asked for -e
         return S
 
-    def plan(
-        self,
-        model: Plant,
-        torque: npt.ArrayLike,
-        pose: npt.ArrayLike,
-        force: npt.ArrayLike,
-        samples: int,
-        onset: int,
-    ) -> TransientPlan:
-        """Plan the answer to the force step ``force`` (3,) N declared ``samples`` (>= 1)
-        samples after the onset cycle ``onset``: ``model`` is the observer's model at the
-        declaring sample, the step taken in (:meth:`ModelWrenchObserver.jump`; copied, not
-        changed), ``torque`` (m,) N m the motor torques it is under, ``pose`` (6,) the pose
-        the stack holds there (for ``S``).  The robot is linearised there, ``samples``
-        periods after the onset (the map changes little in 2--4 ms), and the tensions at
-        the onset are the model's less the step's predicted effect since."""
-        t0 = time.perf_counter()
-        f = np.asarray(force, dtype=float)
-        if f.shape != (3,) or not np.all(np.isfinite(f)):
-            raise ValueError(f"force must be a finite (3,) force (N), got {force!r}")
-        if samples < 1:
-            raise ValueError(f"samples must be >= 1 (the step is seen after its onset), got {samples}")
-        w = self.weights
-        m, H, L = model.params.m, w.horizon, int(samples)
-        K = L + H + w.tail
-        S = self.sensitivity(pose)
+    def _linearise(self, model: Plant, torque: npt.ArrayLike, pose: npt.ArrayLike) -> _Linear:
+        """The robot linearised at the declaring sample, with the torque path (module docstring, 1.)."""
+        m = model.params.m
         tau_c = model.coulomb_level
         smooth = copy.deepcopy(model)
         smooth.drop_dry_friction()  # drums at rest would not answer (B = 0); sliding, it is constant
@@ -336,6 +346,70 @@ class StepTransientPlanner:
         N, n = F.shape[0], lin.n
         Cf = np.zeros((m, N))
         Cf[:, :n] = lin.C_tension
+        Bd = np.zeros((N, m))
+        Bd[:n] = lin.B  # a torque on the drums themselves, not through the drives' path
+        return _Linear(
+            F=F, G=G, Ea=Ea[:, :3], Bd=Bd, Cf=Cf, angles=lin.angle_rows.start, period=lin.period,
+            S=self.sensitivity(pose), tau_c=tau_c, tension=np.asarray(model.state.tension, dtype=float),
+            speed=np.asarray(model.state.motor_velocity, dtype=float),
+        )  # fmt: skip
+
+    def plan(
+        self,
+        model: Plant,
+        torque: npt.ArrayLike,
+        pose: npt.ArrayLike,
+        force: npt.ArrayLike,
+        samples: int,
+        onset: int,
+        previous: TransientPlan | None = None,
+    ) -> TransientPlan:
+        """Plan the answer to the force step ``force`` (3,) N declared ``samples`` (>= 1)
+        samples after the onset cycle ``onset``: ``model`` is the observer's model at the
+        declaring sample, the step taken in (:meth:`ModelWrenchObserver.jump`; copied, not
+        changed), ``torque`` (m,) N m the motor torques it is under, ``pose`` (6,) the pose
+        the stack holds there (for ``S``).  The robot is linearised there, ``samples``
+        periods after the onset (the map changes little in 2--4 ms), and the tensions at
+        the onset are the model's less the step's predicted effect since.
+
+        ``previous``, this planner's last plan of the same step (same ``onset``, fewer
+        ``samples``), makes this a re-plan on a refined estimate (module docstring, 5.): its
+        torques up to now are sent and stay, the stack was told its force from its samples
+        on and is told ``force`` from now, and its linearisation is reused (``model``,
+        ``torque`` and ``pose`` are not read)."""
+        t0 = time.perf_counter()
+        f = np.asarray(force, dtype=float)
+        if f.shape != (3,) or not np.all(np.isfinite(f)):
+            raise ValueError(f"force must be a finite (3,) force (N), got {force!r}")
+        if samples < 1:
+            raise ValueError(f"samples must be >= 1 (the step is seen after its onset), got {samples}")
+        w = self.weights
+        L = int(samples)
+        if previous is None:
+            lm = self._linearise(model, torque, pose)
+            self._last = (int(onset), lm)
+        else:
+            if previous.onset != onset or not previous.samples < L:
+                raise ValueError(
+                    f"a re-plan needs the previous plan of the same onset ({previous.onset}) at fewer"
+                    f" samples ({previous.samples}), got onset {onset} and {L} samples"
+                )
+            if self._last is None or self._last[0] != onset:
+                raise ValueError(f"the plan of onset {onset} was not this planner's last")
+            lm = self._last[1]
+        F, G, Cf, S = lm.F, lm.G, lm.Cf, lm.S
+        m, H = Cf.shape[0], w.horizon
+        K = L + H + w.tail
+        N = F.shape[0]
+        # what the stack is told per period and what the drives were already sent
+        told = np.zeros((K, 3))
+        commands = np.zeros((K, m))
+        if previous is not None:
+            told[:L] = previous.told[:L]
+            commands[previous.samples : L] = previous.torques[: L - previous.samples]
+        told[L:] = f
+        comp = self.stack.rho[:, None] * S  # (m, 3) N m per N: the stack's static answer
+        steps = np.broadcast_to(f, (K, 3))
         # impulse responses F^j G (K, N, m): the state after period q of a command at period p
         # is Phi[q - p]
         Phi = np.empty((K, N, m))
@@ -346,49 +420,42 @@ class StepTransientPlanner:
         for i in range(H):
             p = L + i
             cols[p:, :, i * m : (i + 1) * m] = Phi[: K - p]
-        # the step from period 0 and the stack's static answer from period L, per unit force
-        comp = self.stack.rho[:, None] * S  # (m, 3) N m per N
-        free = np.zeros((K, N, 3))
-        X = np.zeros((N, 3))
-        for q in range(K):
-            X = F @ X + Ea[:, :3] + (G @ comp if q >= L else 0.0)
-            free[q] = X
+        # the step from period 0, the stack's static answer and the commands sent
+        free = self._respond(F, lm.Ea, steps) + self._respond(F, G, told @ comp.T + commands)
+        if previous is None:
+            # the tensions and motor speeds at the onset: the model's now less what the step
+            # has done since
+            lm.tension = lm.tension - Cf @ free[L - 1]
+            lm.speed = lm.speed - free[L - 1, lm.angles + m : lm.angles + 2 * m]
 
-        def rows(Z: FloatArray, target: FloatArray | None) -> FloatArray:
+        def rows(Z: FloatArray) -> FloatArray:
             """The residual rows (rotation, position, tension) of state responses Z (K, N, c)."""
             rot = w.rotation * Z[:, 3:6]
             pos = w.position * Z[:, 0:3]
-            ten = np.einsum("ij,kjc->kic", Cf, Z)
-            if target is not None:
-                ten = ten - target[None]
+            ten = w.tension * np.einsum("ij,kjc->kic", Cf, Z)
             return np.concatenate([rot.reshape(-1, Z.shape[2]), pos.reshape(-1, Z.shape[2]),
-                                   w.tension * ten.reshape(-1, Z.shape[2])])  # fmt: skip
+                                   ten.reshape(-1, Z.shape[2])])  # fmt: skip
 
-        Psi = rows(cols, None)
-        r0 = rows(free, S) @ f
+        Psi = rows(cols)
         Ct = np.einsum("ij,kjc->kic", Cf, cols).reshape(K * m, H * m)
-        T_free = np.einsum("ij,kjc->kic", Cf, free) @ f  # (K, m) tension change of step and answer
-        # the tensions at the onset: the model's now less what the step has done since
-        now = np.asarray(model.state.tension, dtype=float) - np.einsum("ij,jc->ic", Cf, free[L - 1]) @ f
-        before = np.broadcast_to(now, (K, m))
+        before = np.broadcast_to(lm.tension, (K, m))
         # the drums' Coulomb friction (module docstring, 4.): before the plan's first torque
-        # arrives (period L + dead), the step and the static answer alone decide which drums
-        # reverse, and that friction is a known torque on the drums the programme includes
-        speed = slice(lin.angle_rows.start + m, lin.angle_rows.start + 2 * m)
-        omega_nom = np.asarray(model.state.motor_velocity, dtype=float) - free[L - 1, speed] @ f
-        Bd = np.zeros((N, m))
-        Bd[:n] = lin.B  # a torque on the drums themselves, not through the drives' path
+        # arrives (period L + dead), the step, the static answer and what was sent decide which
+        # drums reverse, and that friction is a known torque on the drums the programme includes
+        speed = slice(lm.angles + m, lm.angles + 2 * m)
         first = min(L + self.dead, K)  # the first period a command of the plan acts in
         d = np.zeros((K, m))
-        d[:first] = coulomb_deviation(omega_nom, (free @ f)[:first, speed], tau_c)
-        Xd = self._respond(F, Bd, d)
+        d[:first] = coulomb_deviation(lm.speed, free[:first, speed], lm.tau_c)
+        known = free + self._respond(F, lm.Bd, d)  # (K, N) all but the planned torques
         nv = H * m
         P = sp.csc_matrix(np.triu(Psi.T @ Psi + w.torque**2 * np.eye(nv)))
-        q_lin = Psi.T @ (r0 + rows(Xd[:, :, None], None)[:, 0])
+        r0 = rows(known[:, :, None])[:, 0]
+        r0[-K * m :] -= w.tension * np.tile(S @ f, K)  # tensions count from the static answer S f
+        q_lin = Psi.T @ r0
         # bound only the tensions the planned torques reach (before they arrive, through the
         # torque path, the step's first periods are what they are)
         reach = np.abs(Ct).max(axis=1) > 1e-9
-        free_t = (before + T_free + Xd @ Cf.T).ravel()[reach]
+        free_t = (before + known @ Cf.T).ravel()[reach]
         A = sp.csc_matrix(np.vstack([Ct[reach], np.eye(nv)]))
         u, status = np.zeros(nv), "not run"  # no feasible plan: the static answer alone
         limits = self.stack.robot.tension
@@ -407,27 +474,35 @@ class StepTransientPlanner:
                 u = np.asarray(res.x, dtype=float)
                 status += note
                 break
-        commands = np.zeros((K, m))
-        commands[L : L + H] = u.reshape(H, m)
-        Xs = free @ f + self._respond(F, G, commands) + self._respond(F, Bd, d)
+        commands[L : L + H] += u.reshape(H, m)
+
+        def predict() -> FloatArray:
+            return (
+                self._respond(F, lm.Ea, steps)
+                + self._respond(F, G, told @ comp.T + commands)
+                + self._respond(F, lm.Bd, d)
+            )
+
+        Xs = predict()
         # from period ``first`` on, the Coulomb torque the predicted speeds imply is cancelled
         # by commands ``dead`` periods ahead, the lag inverted: the robot then moves as the
         # smooth model predicts; the prediction keeps the cancellation's own (model) effect
-        d[first:] = coulomb_deviation(omega_nom, Xs[:, speed], tau_c)[first:]
+        d[first:] = coulomb_deviation(lm.speed, Xs[:, speed], lm.tau_c)[first:]
         wanted = np.zeros((K + 1, m))  # the delivered torque deviation, from period first - 1
         wanted[first:K] = -d[first:]
-        a = math.exp(-lin.period / self.lag) if self.lag > 0 else 0.0
+        a = math.exp(-lm.period / self.lag) if self.lag > 0 else 0.0
         for q in range(first, K):  # commands at the cycles onset + q - dead
             commands[q - self.dead] += (wanted[q] - a * wanted[q - 1]) / (1.0 - a)
-        Xs = free @ f + self._respond(F, G, commands) + self._respond(F, Bd, d)
+        Xs = predict()
         return TransientPlan(
             onset=int(onset),
             samples=L,
             force=f.copy(),
             torques=commands[L:],
-            motion=Xs[:, lin.angle_rows.start : lin.angle_rows.start + 2 * m].copy(),  # angles, speeds
+            motion=Xs[:, lm.angles : lm.angles + 2 * m].copy(),  # angles, speeds
             rotation=Xs[:, 3:6].copy(),
             tensions=before + Xs @ Cf.T,
+            told=told,
             sensitivity=S,
             rho=self.stack.rho.copy(),
             compliance=self.compliance,

@@ -429,6 +429,11 @@ class WrenchStepDetector:
     taken as zero: told, the floor raised the circle's orientation error away from the
     events from 0.0062 to 0.0098 deg (measured).  ``floor`` (5 counts) is a margin over
     the quiet innovations' ~2 counts per encoder (5.4 counts over the eight, measured).
+    With ``refine`` > 0 each declared step is fitted again ``refine`` samples later, on the
+    innovations it was declared on and those since (with the declared force's signature
+    added back: the jump took it in), and the difference is taken in and told at once
+    (``refined``); in ``micarosi_disturbance_planned`` one sample later the six edges'
+    errors fell from 1.7--10.3 to 2.4--3.3 N (measured).
 
     Measured on ``micarosi_disturbance_observed``'s 160 s: the six steps (the payload on and
     off, each push on and off) were declared 2 or 3 ms after their onset within 2--14 N of
@@ -438,7 +443,7 @@ class WrenchStepDetector:
     def __init__(
         self, observer: ModelWrenchObserver, on: float = 25.0, statistic: float = 4.0, floor: float = 5.0,
         shortest: int = 2, longest: int = 4, refractory: int = 100, tracking: float = 0.05,
-        deadband: float = 15.0,
+        deadband: float = 15.0, refine: int = 0,
     ) -> None:  # fmt: skip
         if not (math.isfinite(on) and on > 0 and math.isfinite(statistic) and statistic > 0):
             raise ValueError(f"on (N) and statistic must be finite and > 0, got {on}, {statistic}")
@@ -454,6 +459,9 @@ class WrenchStepDetector:
         if not (math.isfinite(deadband) and deadband >= 0):
             raise ValueError(f"deadband must be a finite force >= 0 (N), got {deadband}")
         self.deadband = deadband
+        if not 0 <= refine < refractory or refine > 0 and refractory == 0:
+            raise ValueError(f"refine must be within 0 and the refractory {refractory} samples, got {refine}")
+        self.refine = refine
         count = 2.0 * math.pi / observer.filters[0].noise.counts_per_rev  # rad per encoder count
         self._scale = observer.plant.params.m * (floor * count) ** 2
         self._history: list[FloatArray] = []
@@ -463,6 +471,10 @@ class WrenchStepDetector:
         self._fits: dict[tuple[int, int], tuple[FloatArray, FloatArray]] = {}
         #: (cycle, samples after the onset, force (3,) N) of every step declared; cycles count the calls
         self.steps: list[tuple[int, int, np.ndarray]] = []
+        #: the same of every re-estimate ``refine`` samples after a declaration (the whole step)
+        self.refined: list[tuple[int, int, np.ndarray]] = []
+        self._onset: list[FloatArray] = []  # the innovations a declaration was fitted on
+        self._after: list[FloatArray] | None = None  # those since, while a re-estimate is due
 
     def _fit(self, filter_index: int, samples: int) -> tuple[FloatArray, FloatArray]:
         """The stacked signature (samples m, 3) of the filter in use and its pseudo-inverse (cached)."""
@@ -472,10 +484,30 @@ class WrenchStepDetector:
             self._fits[key] = (S, np.asarray(np.linalg.pinv(S), dtype=float))
         return self._fits[key]
 
+    def _re_estimate(self) -> None:
+        """Fit the last declared step again on the ``L`` innovations it was found with and the
+        ``refine`` since (those with the declared force's signature added back: the jump took
+        it in), take the difference in and tell it (module docstring)."""
+        obs = self.observer
+        _, L, f = self.steps[-1]
+        R = self.refine
+        S = obs.signature(L + R)[0]  # (L + R, m, 3) rad per N
+        after = [nu + S[L + i] @ f for i, nu in enumerate(self._after or [])]
+        nu = np.concatenate([*self._onset, *after])
+        whole = np.asarray(np.linalg.lstsq(S.reshape(-1, 3), nu, rcond=None)[0], dtype=float)
+        obs.jump(whole - f, L + R)
+        self._level = self._level + (whole - f)
+        self.refined.append((self._cycle, L + R, whole))
+        self._after = None
+
     def __call__(self) -> FloatArray:
         """The wrench (6,) to tell the controller this cycle (force only, moments zero)."""
         obs = self.observer
         self._history = [*self._history, obs.innovation.copy()][-self.longest :]
+        if self._after is not None:
+            self._after.append(obs.innovation.copy())
+            if len(self._after) == self.refine:
+                self._re_estimate()
         if self._quiet > 0:
             self._quiet -= 1
         else:
@@ -494,6 +526,8 @@ class WrenchStepDetector:
                 obs.jump(f, L)
                 self._level = self._level + f
                 self.steps.append((self._cycle, L, f))
+                if self.refine > 0:
+                    self._onset, self._after = self._history[-L:], []
                 self._history = []
                 self._quiet = self.refractory
         target = obs.wrench[:3]

@@ -93,10 +93,11 @@ to 1.5 mm (telling the wrench without a planned transient, whose bound is the 0.
 step, a torque transient planned on the observer's model linearised where the robot is, as a
 QP with tension bounds (:mod:`controllers.transient_plan`), the stack handed the
 measurement less the plan's prediction while it acts, the drums' Coulomb friction
-cancelled where the transient reverses them, steps declared 3 samples after their onset:
-0.047 deg and 1.2 mm at most, every edge at 0.011-0.047 deg, the worst where the estimate
-is worst (a plan takes 0.85 s, not yet real time; handed the true steps at the same
-samples, 0.017 deg, four of the six edges within 0.01 deg).  With pushes that rise
+cancelled where the transient reverses them, steps declared 3 samples after their onset
+and re-planned on the estimate refined a sample later: 0.019 deg and 1.2 mm at most, the
+pushes' four edges at 0.008-0.014 deg, the payload's at 0.015 and 0.019 deg (a plan takes
+0.85 s, not yet real time; handed the true steps at the declaring samples, 0.017 deg, the
+payload's bound at 3 ms on the linear model 0.015 deg).  With pushes that rise
 over 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts,
 with the plain low-passed stretch tensions and the plant's earlier handling of drum
 reversals).  The criterion is kept as the issue states it, so the scenario reports
@@ -306,10 +307,12 @@ def run_planned(
     one acting; none here, the events are seconds apart); steps are declared 3 samples
     after their onset (:data:`PLANNED_SHORTEST`).  ``max_orient_error_fk_deg`` is here the
     pose the stack is handed (the measurement less the plan's prediction), not the forward
-    kinematics of the encoders.  Measured: 0.047 deg and 1.2 mm at most (0.140 deg and
-    1.5 mm observed without plans), the six edges at 0.018, 0.047 (payload on, off),
-    0.019, 0.013 (-100 N), 0.011, 0.022 deg (+100 N; observed: 0.140, 0.125, 0.055, 0.116,
-    0.104, 0.072), six plans, each within 0.5 s, no false alarm, tensions 8.5-141 N."""
+    kinematics of the encoders.  Each declared step is estimated again a sample later and re-planned on
+    (:data:`PLANNED_REFINE`; ``replans``).  Measured: 0.019 deg and 1.2 mm at most (0.140
+    deg and 1.5 mm observed without plans, 0.047 deg without the re-plans), the six edges at
+    0.015, 0.019 (payload on, off), 0.008, 0.014 (-100 N), 0.010, 0.0095 deg (+100 N;
+    observed: 0.140, 0.125, 0.055, 0.116, 0.104, 0.072), six plans and six re-plans, each
+    within 0.45 s, no false alarm, tensions 9.1-140 N, 99 s here."""
     return _run(robot, seed, out, drive, known=False, observed=True, planned=True)
 
 
@@ -321,6 +324,11 @@ def run_planned(
 #: earlier handling of drum reversals).  (On the linearised robot a step known 3 ms late
 #: allows 0.013 deg, 2 ms late 0.008 deg: an exact 2 ms estimate would be better.)
 PLANNED_SHORTEST = 3
+
+#: Samples after a declaration at which ``micarosi_disturbance_planned``'s detector estimates
+#: the step again (:class:`WrenchStepDetector`'s ``refine``) and the transient is re-planned
+#: on it (:meth:`StepTransientPlanner.plan` with ``previous``).
+PLANNED_REFINE = 1
 
 #: The drives' torque path as the controller knows it: dead time and lag (s), module docstring.
 TORQUE_PATH = (TORQUE_DEAD_TIME, LAG)
@@ -389,11 +397,14 @@ def _run(
     observer = circle_observer(robot, stack) if observed else None
     detector = None
     if observer is not None:
-        detector = WrenchStepDetector(observer, shortest=PLANNED_SHORTEST if planned else 2)
+        detector = WrenchStepDetector(
+            observer, shortest=PLANNED_SHORTEST if planned else 2, refine=PLANNED_REFINE if planned else 0
+        )
     estimate = np.zeros((n if observed else 0, 6))
     planner = StepTransientPlanner(stack, *TORQUE_PATH) if planned else None
     plans: list[TransientPlan] = []
-    superseded = 0  # plans a later declaration cut short
+    superseded = replans = 0  # plans a later declaration cut short; re-plans on refined estimates
+    plan_s: list[float] = []  # the re-plans' times (the plans' own are in plans)
     told_ring: dict[int, np.ndarray] = {}  # the force told at recent cycles
     told_level = told_before = np.zeros(6)
     drv.start()
@@ -404,17 +415,25 @@ def _run(
             tell = known_wrench(T[k], events) if known else None
             if observer is not None and detector is not None:
                 estimate[k] = observer.correct(meas.motor_angles)
-                declared = len(detector.steps)
+                declared, refined = len(detector.steps), len(detector.refined)
                 tell = detector() if T[k] >= OBSERVER_FROM_S else None
                 if planner is not None:
                     told_ring[k] = told_level
                     told_ring.pop(k - detector.longest - 1, None)
+                    pose = circle(T[k]).pose
                     if len(detector.steps) > declared:  # a new plan supersedes one still acting
                         superseded += bool(plans and plans[-1].active(k))
                         _, L, f = detector.steps[-1]
                         told_before = told_ring[k - L]
-                        pose = circle(T[k]).pose
                         plans.append(planner.plan(observer.plant, observer.torque, pose, f, L, k - L))
+                    elif len(detector.refined) > refined and plans and plans[-1].active(k):
+                        _, L, f = detector.refined[-1]  # the same step, estimated again: re-planned
+                        last = plans[-1]
+                        plans[-1] = planner.plan(
+                            observer.plant, observer.torque, pose, f, L, last.onset, last
+                        )
+                        plan_s.append(plans[-1].plan_s)
+                        replans += 1
             plan = plans[-1] if plans and plans[-1].active(k) else None
             if plan is not None and tell is not None:
                 seen = plan.measurement(meas, k, (tell - told_before)[:3])
@@ -486,7 +505,8 @@ def _run(
         metrics.update(_observer_metrics(T, estimate, declared_at, events))
     if planner is not None:
         metrics["plans"] = float(len(plans))
-        metrics["plan_s_max"] = max((p.plan_s for p in plans), default=0.0)
+        metrics["plan_s_max"] = max([p.plan_s for p in plans] + plan_s, default=0.0)
+        metrics["replans"] = float(replans)
         metrics["plan_max_torque_Nm"] = max((float(np.abs(p.torques).max()) for p in plans), default=0.0)
         metrics["plans_not_solved"] = float(sum(not p.status.startswith("solved") for p in plans))
         metrics["plans_without_margin"] = float(sum(p.status.endswith("margin") for p in plans))

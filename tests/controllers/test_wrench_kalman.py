@@ -192,6 +192,39 @@ def test_bad_samples_and_commands(start: tuple[np.ndarray, np.ndarray, PeriodMod
         WrenchKalmanNoise(encoder=math.nan)
 
 
+def test_step_detector_re_estimates_a_declared_step_on_the_samples_since(start) -> None:
+    """With ``refine=1`` the step is fitted again one sample after its declaration, on the
+    innovations it was declared on and the one since (with the declared force's signature
+    added back, which the jump took in).  A declaration thrown off by a disturbance of the
+    second sample (15 N along y in the signature's terms) is corrected by a third sample
+    that is the true step's: the refit is the least-squares force of the three, nearer the
+    truth, and the observer and the told force take the difference in."""
+    drive, stack = circle_loop(ROBOT, {"events": []}, 0)
+    obs = circle_observer(ROBOT, stack)
+    det = WrenchStepDetector(obs, refractory=10, refine=1)
+    sig = obs.signature(3)[0]
+    force = np.array([-100.0, 5.0, -10.0])
+    nus = [sig[0] @ force, sig[1] @ (force + [0.0, 15.0, 0.0])]
+    det()
+    for nu in nus:
+        obs.innovation = nu
+        det()
+    assert len(det.steps) == 1 and det.refined == []
+    _, samples, declared = det.steps[0]
+    assert samples == 2 and np.linalg.norm(declared - force) > 3.0
+    obs.innovation = sig[2] @ (force - declared)  # what the filter sees after the jump
+    w_before = obs.wrench
+    told = det()
+    assert len(det.refined) == 1 and det.refined[0][1] == 3
+    refit = det.refined[0][2]
+    expected = np.linalg.lstsq(sig.reshape(-1, 3), np.concatenate([*nus, sig[2] @ force]), rcond=None)[0]
+    np.testing.assert_allclose(refit, expected, atol=1e-6)
+    assert np.linalg.norm(refit - force) < 0.7 * np.linalg.norm(declared - force)
+    _, _, dw = obs.signature(3)
+    np.testing.assert_allclose(obs.wrench - w_before, dw[2] @ (refit - declared), atol=1e-9)
+    assert abs(told[1] - declared[1]) > 0.5 * abs(refit[1] - declared[1])  # told moves with it
+
+
 def test_step_detector_declares_a_step_from_its_signature(start) -> None:
     """Innovations that are exactly a 100 N step's signature: declared two samples after the
     onset with that force (the least-squares fit of the likelihood-ratio test is exact),
@@ -226,6 +259,8 @@ def test_step_detector_declares_a_step_from_its_signature(start) -> None:
     assert small.steps == []
     with pytest.raises(ValueError, match="shortest <= longest"):
         WrenchStepDetector(obs, shortest=3, longest=2)
+    with pytest.raises(ValueError, match="refine"):
+        WrenchStepDetector(obs, refine=200)
     with pytest.raises(ValueError, match="statistic"):
         WrenchStepDetector(obs, statistic=math.nan)
     with pytest.raises(ValueError, match="force must be a finite"):

@@ -79,9 +79,10 @@ def test_the_observer_told_through_its_step_detector_cuts_what_a_push_turns():
 def test_planned_transients_cut_what_an_observed_push_turns():
     """``micarosi_disturbance_planned``'s loop in a 2.6 s excerpt with the -100 N push at 2 s,
     against ``micarosi_disturbance_observed``'s: the push is declared once (3 samples after
-    its onset), one plan is made and solved, and over the second after the onset the
-    platform turns by less than a fifth as much (0.0094 against 0.118 deg, measured: within
-    the criterion's 0.01 deg at this step), the true tensions inside the limits."""
+    its onset), one plan is made and solved and re-planned once on the estimate refined a
+    sample later, and over the second after the onset the platform turns by less than a
+    fifth as much (0.0097 against 0.118 deg, measured: within the criterion's 0.01 deg at
+    this step), the true tensions inside the limits."""
     events = [{"start": 2.0, "end": 9.0, "wrench": [-100.0, 0, 0, 0, 0, 0]}]
     runs = {
         name: _run(ROBOT, 0, None, None, known=False, observed=True, planned=name == "planned",
@@ -89,7 +90,7 @@ def test_planned_transients_cut_what_an_observed_push_turns():
         for name in ("observed", "planned")
     }  # fmt: skip
     planned, observed = runs["planned"], runs["observed"]
-    assert planned["plans"] == 1 and planned["plans_not_solved"] == 0
+    assert planned["plans"] == 1 and planned["plans_not_solved"] == 0 and planned["replans"] == 1
     assert planned["declared_steps"] == 1 and planned["false_alarms"] == 0
     assert planned["detected_after_ms"] == 3
     assert planned["event0_start_orient_deg"] < 0.2 * observed["event0_start_orient_deg"]
