@@ -459,8 +459,9 @@ class WrenchStepDetector:
         if not (math.isfinite(deadband) and deadband >= 0):
             raise ValueError(f"deadband must be a finite force >= 0 (N), got {deadband}")
         self.deadband = deadband
-        if not 0 <= refine < refractory or refine > 0 and refractory == 0:
-            raise ValueError(f"refine must be within 0 and the refractory {refractory} samples, got {refine}")
+        if refine < 0 or 0 < refractory <= refine or refine > 0 and refractory == 0:
+            # a re-estimate is due before the next declaration can be made
+            raise ValueError(f"refine must be >= 0 and below the refractory ({refractory}), got {refine}")
         self.refine = refine
         count = 2.0 * math.pi / observer.filters[0].noise.counts_per_rev  # rad per encoder count
         self._scale = observer.plant.params.m * (floor * count) ** 2

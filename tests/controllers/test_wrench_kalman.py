@@ -261,6 +261,11 @@ def test_step_detector_declares_a_step_from_its_signature(start) -> None:
         WrenchStepDetector(obs, shortest=3, longest=2)
     with pytest.raises(ValueError, match="refine"):
         WrenchStepDetector(obs, refine=200)
+    with pytest.raises(ValueError, match="refine"):
+        WrenchStepDetector(obs, refine=-1)
+    with pytest.raises(ValueError, match="refine"):
+        WrenchStepDetector(obs, refractory=0, refine=1)
+    assert WrenchStepDetector(obs, refractory=0).refine == 0  # no refractory, no re-estimate: fine
     with pytest.raises(ValueError, match="statistic"):
         WrenchStepDetector(obs, statistic=math.nan)
     with pytest.raises(ValueError, match="force must be a finite"):
