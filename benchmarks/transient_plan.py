@@ -7,9 +7,11 @@ responses over the plan's horizon and the QP with the tension bounds (OSQP).  Th
 circle (4.33) under the scenario's stack with the observer following it and, every
 ``--every`` cycles, plans the answer to a -100 N push declared 3 samples after its onset
 from a copy of the observer that takes it in (:meth:`ModelWrenchObserver.jump`; the push
-is not applied), and times the whole plan beside its
-linearisation alone (the baseline, measured on the same model in the same run) and the
-stack's own cycle; median and p99, and how many 1 ms control periods a plan takes.
+is not applied), re-plans it a sample later on a force 3 N off (as on the detector's
+refined estimate: the first plan's linearisation reused), and times the whole plan and the
+re-plan beside the plan's linearisation alone (the baseline, measured on the same model in
+the same run) and the stack's own cycle; median and p99, and how many 1 ms control periods
+a plan takes.
 
 Run: ``python benchmarks/transient_plan.py [--plans N] [--every K]``
 """
@@ -48,6 +50,7 @@ def main() -> None:
     push = np.array([-100.0, 0.0, 0.0])
     warm = int(round(1.0 / dt))
     t_plan: list[float] = []
+    t_replan: list[float] = []
     t_lin: list[float] = []
     t_stack: list[float] = []
     statuses: dict[str, int] = {}
@@ -67,6 +70,9 @@ def main() -> None:
             plan = planner.plan(seen.plant, seen.torque, circle(k * dt).pose, push, 3, k - 3)
             t_plan.append(time.perf_counter() - a)
             statuses[plan.status] = statuses.get(plan.status, 0) + 1
+            a = time.perf_counter()
+            planner.plan(seen.plant, seen.torque, circle(k * dt).pose, push + [0.0, 3.0, 0.0], 4, k - 3, plan)
+            t_replan.append(time.perf_counter() - a)
             smooth = copy.deepcopy(seen.plant)
             smooth.drop_dry_friction()
             a = time.perf_counter()
@@ -76,9 +82,11 @@ def main() -> None:
         k += 1
     plan_med, plan_p99 = _stats(t_plan)
     lin_med, lin_p99 = _stats(t_lin)
+    re_med, re_p99 = _stats(t_replan)
     st_med, st_p99 = _stats(t_stack[warm:])
     print(f"{'(ms)':<36s} {'median':>8s} {'p99':>8s} {'/ linearisation':>16s}")
     print(f"{'whole plan':<36s} {plan_med:8.2f} {plan_p99:8.2f} {plan_med / lin_med:16.2f}")
+    print(f"{'re-plan, a sample later':<36s} {re_med:8.2f} {re_p99:8.2f} {re_med / lin_med:16.2f}")
     print(f"{'linearisation alone (baseline)':<36s} {lin_med:8.2f} {lin_p99:8.2f} {1.0:16.2f}")
     print(f"{'stack cycle':<36s} {st_med:8.3f} {st_p99:8.3f} {st_med / lin_med:16.4f}")
     n_med, n_p99 = plan_med / (dt * 1e3), plan_p99 / (dt * 1e3)

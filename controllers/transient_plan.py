@@ -80,8 +80,8 @@ periods, and predicts what the whole answer does to the robot:
    fits it again on 4, and :meth:`StepTransientPlanner.plan` with ``previous`` plans anew
    on that estimate: the torques already sent stay, the stack was told the first estimate
    until then, and the linearisation is the first plan's.  On the MiCaRoSi's six edges the
-   estimates' errors fell from 1.7--10.3 N to 2.4--3.3 N (measured), and a re-plan costs
-   the QP alone.
+   estimates' errors fell from 1.7--10.3 N to 2.4--3.3 N (measured).  A re-plan skips
+   the linearisation; the QP, most of a plan's time, it does not.
 
 On the -100 N push at 2 s on the circle, the true force told 2 ms late, the stack alone
 turns the platform by 0.083 deg and with the plan by 0.0057 deg
