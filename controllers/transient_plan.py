@@ -29,7 +29,8 @@ periods, and predicts what the whole answer does to the robot:
        sum_q |W_r rot_q|^2 + |W_p pos_q|^2 + |W_f (f_q - S f)|^2  +  |W_u u|^2
 
    subject to every predicted cable tension inside ``[f_min + margin, f_max - margin]`` and
-   ``|u| <= max_torque``: a convex quadratic programme (OSQP).  Without the tension bound
+   ``|u| <= max_torque``: a convex quadratic programme, dense, solved exactly by DAQP's
+   dual active-set method (Arnstroem, Bemporad & Axehill, IEEE TAC 67 (2022)).  Without the tension bound
    the least-squares optimum slackens cables (it planned -15 N on the MiCaRoSi's -100 N
    push, and the real loop lost a cable for 6 ms and turned by 0.08 deg; measured): the
    drums can only pull.  Only the tensions the planned torques reach are bounded (in the
@@ -80,35 +81,37 @@ periods, and predicts what the whole answer does to the robot:
    fits it again on 4, and :meth:`StepTransientPlanner.plan` with ``previous`` plans anew
    on that estimate: the torques already sent stay, the stack was told the first estimate
    until then, and the linearisation is the first plan's.  On the MiCaRoSi's six edges the
-   estimates' errors fell from 1.7--10.3 N to 2.4--3.3 N (measured).  A re-plan skips
-   the linearisation; the QP, most of a plan's time, it does not.
+   estimates' errors fell from 1.7--10.3 N to 2.4--3.3 N (measured).
 
 On the -100 N push at 2 s on the circle, the true force told 2 ms late, the stack alone
 turns the platform by 0.083 deg and with the plan by 0.0057 deg
 (``tests/controllers/test_transient_plan.py``); in ``micarosi_disturbance_observed``'s
 loop with the detector's estimates (``micarosi_disturbance_planned``, steps declared 3
 samples after their onset and re-planned a sample later) the peak falls from 0.140 to
-0.019 deg (0.047 deg without the re-plans, where the payload's removal read (7.1, 7.2,
-48.0) N for (0, 0, 50) N).  Handed the true steps at the declaring samples, the loop holds
-four of the six edges within 0.01 deg and the payload's two at 0.015 and 0.017 deg,
-where the plan itself predicts 0.015 (a step known 3 ms late allows no less on this
-model; measured), so the re-planned loop is near what knowing the step at 3 ms allows.
+0.031 deg (0.047 deg without the re-plans, where the payload's removal read (7.1, 7.2,
+48.0) N for (0, 0, 50) N).  That figure is one draw: changing the programme's torque or
+tension weight by 1 % gave 0.021--0.029 deg, and the same loop with OSQP's inexact
+solutions 0.019 and 0.025 deg (two orderings of its constraints).  Over those seven runs
+the payload's application stays at 0.0154 deg while each other edge moves between 0.008
+and 0.026 deg (measured): at this scale the loop answers sub-percent changes of the
+torques by as much as the criterion, most likely through the drums' stick-slip.  Handed
+the true steps at the declaring samples, the loop held four of the six edges within 0.01
+deg and the payload's two at 0.015 and 0.017 deg, where the plan itself predicts 0.015 (a
+step known 3 ms late allows no less on this model; measured with OSQP).
 The estimate's error counts most where it is largest: declared 2
 samples after the onset the -100 N push read 17 N along y, and the plan that followed it
 turned the platform by 0.17 deg (measured with the plant's earlier handling of drum
 reversals, :func:`cdpr.plant._reversed_speed`).
 
-A plan takes 0.85 s here, median (p99 1.07 s; ``benchmarks/transient_plan.py``): the
-linearisation, 84 periods of the model, 0.08 s of it, the QP (320 variables, up to 824
-tension rows, dense: OSQP factors it as a sparse problem) about 0.6 s, the responses the
-rest; it is not yet a real-time computation.  The QP is solved to 1e-4 (OSQP's
-tolerances): the cost is flat along some torque directions, and at 1e-6 the solver took
-11 125 iterations (2.5 s) for torques up to 0.12 N m different with the same predicted
-peak rotation within 0.5 % (measured with 20 periods of torque and the plant's earlier
-handling of drum reversals; on the full run 0.038 against 0.048 deg at most, the edges
-moving both ways).  In simulation the loop waits for it; on a robot the linearisation
-would run in the background along the trajectory and the QP as a warm-started MPC, or on
-a dense solver.
+A plan takes 0.074 s here, median (p99 0.097 s; ``benchmarks/transient_plan.py``): the
+linearisation, 84 periods of the model, 0.040 s of it; the QP (320 variables, up to 824
+tension rows) takes DAQP about 25 ms.  OSQP, which planned before, took 0.6 s on the same
+programme, 925 iterations to its 1e-4 tolerances, and stopped at a cost 0.008 % above
+DAQP's optimum with bounds violated by 4e-4 (DAQP: 5e-14; measured): an operator-
+splitting method factors this dense problem as a sparse one, and its cost is flat along
+some torque directions.  A re-plan, which reuses the linearisation, takes 0.032 s.
+It is not yet a real-time computation: in simulation the loop waits for it; on a robot
+the linearisation would run in the background along the trajectory.
 """
 
 from __future__ import annotations
@@ -118,10 +121,9 @@ import math
 import time
 from dataclasses import dataclass, replace
 
+import daqp
 import numpy as np
 import numpy.typing as npt
-import osqp
-import scipy.sparse as sp
 
 from cdpr.linearisation import linearise_period
 from cdpr.plant import Plant
@@ -129,6 +131,18 @@ from cdpr.signals import Measurement
 from cdpr.types import FloatArray
 from controllers.stack import Stack
 from controllers.wrench_kalman import dead_periods, torque_path
+
+#: DAQP's exit flags (Arnstroem, Bemporad & Axehill 2022) as a plan's ``status``
+_DAQP_EXIT = {
+    1: "solved",
+    2: "solved with soft constraints relaxed",
+    -1: "primal infeasible",
+    -2: "cycling",
+    -3: "unbounded",
+    -4: "iteration limit",
+    -5: "nonconvex",
+    -6: "initial active set overdetermined",
+}
 
 
 @dataclass(frozen=True)
@@ -448,7 +462,7 @@ class StepTransientPlanner:
         d[:first] = coulomb_deviation(lm.speed, free[:first, speed], lm.tau_c)
         known = free + self._respond(F, lm.Bd, d)  # (K, N) all but the planned torques
         nv = H * m
-        P = sp.csc_matrix(np.triu(Psi.T @ Psi + w.torque**2 * np.eye(nv)))
+        Hq = np.ascontiguousarray(Psi.T @ Psi + w.torque**2 * np.eye(nv))
         r0 = rows(known[:, :, None])[:, 0]
         r0[-K * m :] -= w.tension * np.tile(S @ f, K)  # tensions count from the static answer S f
         q_lin = Psi.T @ r0
@@ -456,22 +470,19 @@ class StepTransientPlanner:
         # torque path, the step's first periods are what they are)
         reach = np.abs(Ct).max(axis=1) > 1e-9
         free_t = (before + known @ Cf.T).ravel()[reach]
-        A = sp.csc_matrix(np.vstack([Ct[reach], np.eye(nv)]))
+        Cr = np.ascontiguousarray(Ct[reach])
+        sense = np.zeros(nv + Cr.shape[0], dtype=np.int32)  # inequalities, none active at the start
         u, status = np.zeros(nv), "not run"  # no feasible plan: the static answer alone
         limits = self.stack.robot.tension
         bounds = ((self.f_min, self.f_max, ""), (limits.min, limits.max, " without the margin"))
         for t_lo, t_hi, note in bounds:  # the margin first
-            lo = np.concatenate([t_lo - free_t, np.full(nv, -w.max_torque)])
-            hi = np.concatenate([t_hi - free_t, np.full(nv, w.max_torque)])
-            solver = osqp.OSQP()
-            solver.setup(
-                P, q_lin, A, lo, hi, verbose=False, eps_abs=1e-4, eps_rel=1e-4, max_iter=20000,
-                polishing=False,
-            )  # fmt: skip
-            res = solver.solve(raise_error=False)  # a failed solve is a status here, not an exception
-            status = str(res.info.status)
-            if status == "solved" and res.x is not None and np.all(np.isfinite(res.x)):
-                u = np.asarray(res.x, dtype=float)
+            # DAQP: the first nv bounds are the torques' own, the rest the rows of Cr
+            lo = np.concatenate([np.full(nv, -w.max_torque), t_lo - free_t])
+            hi = np.concatenate([np.full(nv, w.max_torque), t_hi - free_t])
+            x, _, flag, _ = daqp.solve(Hq, q_lin, Cr, hi, lo, sense.copy())
+            status = _DAQP_EXIT.get(int(flag), f"DAQP exit flag {flag}")
+            if flag == 1 and np.all(np.isfinite(x)):
+                u = np.asarray(x, dtype=float)
                 status += note
                 break
         commands[L : L + H] += u.reshape(H, m)

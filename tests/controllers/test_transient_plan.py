@@ -210,11 +210,10 @@ def test_the_plan_predicts_the_robot_for_25_ms_with_the_drums_coulomb_friction()
 def test_a_re_plan_on_the_same_estimate_keeps_the_plan():
     """Re-planned one sample later on the same force (what a refined estimate that agrees
     gives), the plan stays what it was: the first torque, sent, is kept, the rest is the
-    same programme over a window one period longer.  The torques agree within 4.7 % of the
-    largest, the predicted rotation within 0.00085 deg of a 0.0066 deg peak and the
-    tensions within 5.6 N (measured: the programme is flat along some torque directions
-    and solved to 1e-4); on a force 10 N off along y the re-plan moves the torques by half
-    the largest and the tensions by 24 N.  A re-plan needs the planner's own last plan of
+    same programme over a window one period longer.  The torques agree within 3.0 % of the
+    largest, the predicted rotation within 0.0002 deg of a 0.0066 deg peak and the
+    tensions within 1.8 N (measured); on a force 10 N off along y the re-plan moves the
+    torques by half the largest and the tensions by 24 N.  A re-plan needs the planner's own last plan of
     that onset, at fewer samples."""
     drive, stack = circle_loop(ROBOT, {"events": []}, 0)
     obs = circle_observer(ROBOT, stack)
@@ -226,10 +225,10 @@ def test_a_re_plan_on_the_same_estimate_keeps_the_plan():
     np.testing.assert_array_equal(again.told[L:], np.broadcast_to(PUSH, again.told[L:].shape))
     H = planner.weights.horizon
     scale = np.abs(first.torques[:H]).max()
-    assert np.abs(again.torques[: H - 5] - first.torques[1 : H - 4]).max() < 0.07 * scale
+    assert np.abs(again.torques[: H - 5] - first.torques[1 : H - 4]).max() < 0.05 * scale
     n = first.rotation.shape[0]
-    assert np.degrees(np.abs(again.rotation[:n] - first.rotation).max()) < 0.0015
-    assert np.abs(again.tensions[:n] - first.tensions).max() < 8.0
+    assert np.degrees(np.abs(again.rotation[:n] - first.rotation).max()) < 5e-4
+    assert np.abs(again.tensions[:n] - first.tensions).max() < 3.0
     other = planner.plan(obs.plant, obs.torque, pose, PUSH + [0.0, 10.0, 0.0], L + 1, 0, first)
     assert np.abs(other.torques[: H - 1] - first.torques[1:H]).max() > 0.3 * scale
     assert np.abs(other.tensions[:n] - first.tensions).max() > 15.0
