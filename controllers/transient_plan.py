@@ -7,7 +7,10 @@ feedback cannot do is cancel the first tens of milliseconds, in which the step m
 the platform through the drums and the elastic cables (the ~60 Hz drum-on-cable mode)
 before the changed tensions arrive.  :class:`StepTransientPlanner` plans, for one
 declared step, the motor torques to add to the stack's over the next ``horizon``
-periods, and predicts what the whole answer does to the robot:
+periods, and predicts what the whole answer does to the robot (the figures measured for
+1.--3. were taken with the plant's earlier handling of drum reversals,
+:func:`cdpr.plant._reversed_speed`, except those of the fade; those of 4. and 5. with the
+present one):
 
 1. **The model where the robot is.**  The observer's model (a :class:`cdpr.plant.Plant`
    of the controller's robot file, :class:`~controllers.wrench_kalman.ModelWrenchObserver`)
