@@ -91,13 +91,17 @@ turns the platform by 0.083 deg and with the plan by 0.0057 deg
 (``tests/controllers/test_transient_plan.py``); in ``micarosi_disturbance_observed``'s
 loop with the detector's estimates (``micarosi_disturbance_planned``, steps declared 3
 samples after their onset and re-planned a sample later) the peak falls from 0.140 to
-0.031 deg (0.047 deg without the re-plans, where the payload's removal read (7.1, 7.2,
-48.0) N for (0, 0, 50) N).  That figure is one draw: changing the programme's torque or
-tension weight by 1 % gave 0.021--0.029 deg, and the same loop with OSQP's inexact
-solutions 0.019 and 0.025 deg (two orderings of its constraints).  Over those seven runs
-the payload's application stays at 0.0154 deg while each other edge moves between 0.008
-and 0.026 deg (measured): at this scale the loop answers sub-percent changes of the
-torques by as much as the criterion, most likely through the drums' stick-slip.  Handed
+0.040 deg (0.045--0.056 deg without the re-plans, where the payload's removal read (7.1,
+7.2, 48.0) N for (0, 0, 50) N).  That figure is one draw: the same loop with the
+programme's torque or tension weight changed by 1 %, with rounding-level changes of the
+code, or with OSQP's inexact solutions gave 0.019--0.031 deg.  Over those eight runs the
+payload's application stays at 0.0154 deg while each other edge moves between 0.008 and
+0.026 deg, the payload's removal up to 0.040 (measured): at this scale the loop answers
+sub-percent changes of the torques by as much as the criterion.  It is the robot's state
+when a step arrives that differs, not that step's plan: two runs whose edge at 122 s
+came out at 0.008 and 0.024 deg had plans predicting 0.006 and 0.007 deg, estimates
+within 1.6 N, no drum stuck, and drum speeds 0.28 rad/s apart at the onset, which the
+observer had to 0.02 rad/s in both (measured).  Handed
 the true steps at the declaring samples, the loop held four of the six edges within 0.01
 deg and the payload's two at 0.015 and 0.017 deg, where the plan itself predicts 0.015 (a
 step known 3 ms late allows no less on this model; measured with OSQP).
@@ -489,25 +493,21 @@ class StepTransientPlanner:
                 status += note
                 break
         commands[L : L + H] += u.reshape(H, m)
-
-        def predict() -> FloatArray:
-            return (
-                self._respond(F, lm.Ea, steps)
-                + self._respond(F, G, told @ comp.T + commands)
-                + self._respond(F, lm.Bd, d)
-            )
-
-        Xs = predict()
+        Xs = known + (cols.reshape(K * N, nv) @ u).reshape(K, N)
         # from period ``first`` on, the Coulomb torque the predicted speeds imply is cancelled
         # by commands ``dead`` periods ahead, the lag inverted: the robot then moves as the
         # smooth model predicts; the prediction keeps the cancellation's own (model) effect
-        d[first:] = coulomb_deviation(lm.speed, Xs[:, speed], lm.tau_c)[first:]
+        late = np.zeros((K, m))
+        late[first:] = coulomb_deviation(lm.speed, Xs[:, speed], lm.tau_c)[first:]
         wanted = np.zeros((K + 1, m))  # the delivered torque deviation, from period first - 1
-        wanted[first:K] = -d[first:]
+        wanted[first:K] = -late[first:]
         a = math.exp(-lm.period / self.lag) if self.lag > 0 else 0.0
+        cancel = np.zeros((K, m))
         for q in range(first, K):  # commands at the cycles onset + q - dead
-            commands[q - self.dead] += (wanted[q] - a * wanted[q - 1]) / (1.0 - a)
-        Xs = predict()
+            cancel[q - self.dead] = (wanted[q] - a * wanted[q - 1]) / (1.0 - a)
+        commands += cancel
+        d += late
+        Xs = Xs + self._respond(F, G, cancel) + self._respond(F, lm.Bd, late)
         return TransientPlan(
             onset=int(onset),
             samples=L,

@@ -459,7 +459,7 @@ class WrenchStepDetector:
         if not (math.isfinite(deadband) and deadband >= 0):
             raise ValueError(f"deadband must be a finite force >= 0 (N), got {deadband}")
         self.deadband = deadband
-        if refine < 0 or 0 < refractory <= refine or refine > 0 and refractory == 0:
+        if refine < 0 or 0 < refine and refractory <= refine:
             # a re-estimate is due before the next declaration can be made
             raise ValueError(f"refine must be >= 0 and below the refractory ({refractory}), got {refine}")
         self.refine = refine
@@ -492,10 +492,10 @@ class WrenchStepDetector:
         obs = self.observer
         _, L, f = self.steps[-1]
         R = self.refine
-        S = obs.signature(L + R)[0]  # (L + R, m, 3) rad per N
-        after = [nu + S[L + i] @ f for i, nu in enumerate(self._after or [])]
-        nu = np.concatenate([*self._onset, *after])
-        whole = np.asarray(np.linalg.lstsq(S.reshape(-1, 3), nu, rcond=None)[0], dtype=float)
+        S, S_pinv = self._fit(obs.active, L + R)  # ((L + R) m, 3) rad per N, stacked
+        m = obs.plant.params.m
+        after = [nu + S[(L + i) * m : (L + i + 1) * m] @ f for i, nu in enumerate(self._after or [])]
+        whole = S_pinv @ np.concatenate([*self._onset, *after])
         obs.jump(whole - f, L + R)
         self._level = self._level + (whole - f)
         self.refined.append((self._cycle, L + R, whole))

@@ -94,12 +94,12 @@ step, a torque transient planned on the observer's model linearised where the ro
 QP with tension bounds (:mod:`controllers.transient_plan`), the stack handed the
 measurement less the plan's prediction while it acts, the drums' Coulomb friction
 cancelled where the transient reverses them, steps declared 3 samples after their onset
-and re-planned on the estimate refined a sample later: 0.031 deg and 1.2 mm at most, the
-edges at 0.010-0.031 deg, and 0.019-0.031 deg over seven runs whose programmes differed by
-sub-percent changes, every edge but the payload's application (0.0154 deg) moving between
-0.008 and 0.026 deg with them (a plan takes 0.074 s, not yet real time; handed the true
-steps at the declaring samples, 0.017 deg, the payload's bound at 3 ms on the linear model
-0.015 deg).  With pushes that rise
+and re-planned on the estimate refined a sample later: 0.040 deg and 1.2 mm at most, the
+edges at 0.011-0.040 deg, and 0.019-0.040 deg over eight runs whose programmes differed by
+sub-percent changes, every edge but the payload's application (0.0154 deg) moving with
+them (the others between 0.008 and 0.026 deg, the payload's removal up to 0.040; a plan
+takes 0.074 s, not yet real time; handed the true steps at the declaring samples, 0.017
+deg, the payload's bound at 3 ms on the linear model 0.015 deg).  With pushes that rise
 over 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts,
 with the plain low-passed stretch tensions and the plant's earlier handling of drum
 reversals).  The criterion is kept as the issue states it, so the scenario reports
@@ -310,13 +310,13 @@ def run_planned(
     after their onset (:data:`PLANNED_SHORTEST`).  ``max_orient_error_fk_deg`` is here the
     pose the stack is handed (the measurement less the plan's prediction), not the forward
     kinematics of the encoders.  Each declared step is estimated again a sample later and re-planned on
-    (:data:`PLANNED_REFINE`; ``replans``).  Measured: 0.031 deg and 1.2 mm at most (0.140
-    deg and 1.5 mm observed without plans, 0.047 deg without the re-plans), the six edges at
-    0.015, 0.031 (payload on, off), 0.024, 0.012 (-100 N), 0.012, 0.0097 deg (+100 N;
-    observed: 0.140, 0.125, 0.055, 0.116, 0.104, 0.072), six plans and six re-plans, each
-    within 0.06 s, no false alarm, tensions 9.1-139 N, 73 s here.  Sub-percent changes of
-    the programme move every edge but the payload's application by up to 0.016 deg
-    (0.019-0.031 deg at most over seven runs; :mod:`controllers.transient_plan`)."""
+    (:data:`PLANNED_REFINE`; ``replans``).  Measured: 0.040 deg and 1.2 mm at most (0.140
+    deg and 1.5 mm observed without plans, 0.045-0.056 deg without the re-plans), the six
+    edges at 0.015, 0.040 (payload on, off), 0.011, 0.012 (-100 N), 0.011, 0.016 deg (+100
+    N; observed: 0.140, 0.125, 0.055, 0.116, 0.104, 0.072), six plans and six re-plans,
+    each within 0.1 s, no false alarm, tensions 9.1-141 N, 73-89 s here.  Sub-percent
+    changes of the programme move every edge but the payload's application by up to 0.025
+    deg (0.019-0.040 deg at most over eight runs; :mod:`controllers.transient_plan`)."""
     return _run(robot, seed, out, drive, known=False, observed=True, planned=True)
 
 
@@ -424,17 +424,17 @@ def _run(
                 if planner is not None:
                     told_ring[k] = told_level
                     told_ring.pop(k - detector.longest - 1, None)
-                    pose = circle(T[k]).pose
                     if len(detector.steps) > declared:  # a new plan supersedes one still acting
                         superseded += bool(plans and plans[-1].active(k))
                         _, L, f = detector.steps[-1]
                         told_before = told_ring[k - L]
+                        pose = circle(T[k]).pose
                         plans.append(planner.plan(observer.plant, observer.torque, pose, f, L, k - L))
                     elif len(detector.refined) > refined and plans and plans[-1].active(k):
                         _, L, f = detector.refined[-1]  # the same step, estimated again: re-planned
-                        last = plans[-1]
+                        last = plans[-1]  # its linearisation is reused: model and pose not read
                         plans[-1] = planner.plan(
-                            observer.plant, observer.torque, pose, f, L, last.onset, last
+                            observer.plant, observer.torque, circle(T[k]).pose, f, L, last.onset, last
                         )
                         plan_s.append(plans[-1].plan_s)
                         replans += 1
