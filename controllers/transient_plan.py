@@ -9,7 +9,7 @@ before the changed tensions arrive.  :class:`StepTransientPlanner` plans, for on
 declared step, the motor torques to add to the stack's over the next ``horizon``
 periods, and predicts what the whole answer does to the robot (the figures measured for
 1.--3. were taken with the plant's earlier handling of drum reversals,
-:func:`cdpr.plant._reversed_speed`, except those of the fade; those of 4. and 5. with the
+:func:`cdpr.plant._reversed_speed`, except those of the fade; those of 4.--6. with the
 present one):
 
 1. **The model where the robot is.**  The observer's model (a :class:`cdpr.plant.Plant`
@@ -86,29 +86,37 @@ present one):
    until then, and the linearisation is the first plan's.  On the MiCaRoSi's six edges the
    estimates' errors fell from 1.7--10.3 N to 2.4--3.3 N (measured).
 
+6. **The torque weight.**  ``W_u`` keeps the plan small where the cost is flat; it also
+   bounds how hard the plan answers.  For the 50 N payload at 2 s on the circle, told 3 ms
+   after its onset, the plan predicted a peak of 0.016 deg with ``W_u`` = 20 per N m,
+   0.011 with 5 and 0.0088 with 1 (there at the 3 N m limit; measured): the bound the
+   earlier note gave for a step known 3 ms late (0.015 deg) was this weight's, not the
+   robot's.  In the loop 1 per N m held the payload better and the pushes worse (10 s
+   excerpts at 6.3 and 8.9 s: payload 0.0095 / 0.013 deg, pushes 0.019 / 0.014) and 5
+   did best on the pushes (0.009 / 0.013) with the payload at 0.012 / 0.014 deg (20:
+   0.017 / 0.015 and 0.013 / 0.014), so the default is 5.
+
 On the -100 N push at 2 s on the circle, the true force told 2 ms late, the stack alone
-turns the platform by 0.083 deg and with the plan by 0.0057 deg
+turns the platform by 0.083 deg and with the plan by 0.0039 deg
 (``tests/controllers/test_transient_plan.py``); in ``micarosi_disturbance_observed``'s
 loop with the detector's estimates (``micarosi_disturbance_planned``, steps declared 3
 samples after their onset and re-planned a sample later) the peak falls from 0.140 to
-0.040 deg (0.045--0.056 deg without the re-plans, where the payload's removal read (7.1,
-7.2, 48.0) N for (0, 0, 50) N).  That figure is one draw: the same loop with the
-programme's torque or tension weight changed by 1 %, with rounding-level changes of the
-code, or with OSQP's inexact solutions gave 0.019--0.031 deg.  Over those eight runs the
-payload's application stays at 0.0154 deg while each other edge moves between 0.008 and
-0.026 deg, the payload's removal up to 0.040 (measured): at this scale the loop answers
-sub-percent changes of the torques by as much as the criterion.  It is the robot's state
-when a step arrives that differs, not that step's plan: two runs whose edge at 122 s
-came out at 0.008 and 0.024 deg had plans predicting 0.006 and 0.007 deg, estimates
-within 1.6 N, no drum stuck, and drum speeds 0.28 rad/s apart at the onset, which the
-observer had to 0.02 rad/s in both (measured).  Handed
-the true steps at the declaring samples, the loop held four of the six edges within 0.01
-deg and the payload's two at 0.015 and 0.017 deg, where the plan itself predicts 0.015 (a
-step known 3 ms late allows no less on this model; measured with OSQP).
-The estimate's error counts most where it is largest: declared 2
-samples after the onset the -100 N push read 17 N along y, and the plan that followed it
-turned the platform by 0.17 deg (measured with the plant's earlier handling of drum
-reversals, :func:`cdpr.plant._reversed_speed`).
+0.0153 deg, and to 0.0153 and 0.0220 deg with ``W_u`` changed by 1 % either way (with
+``W_u`` = 20: 0.0176--0.0227 deg over three runs; measured).  At this scale the loop
+answers sub-percent changes of the torques by as much as the criterion, so variants are
+judged over several runs.  The peaks now come 25--83 ms after the edges, not in the
+first milliseconds: there the linearised robot has left the robot.  Open loop (the
+stack's commands of a run without the step replayed, plus the static answer and the
+plan), at 8.9 s on the circle under the -100 N push, the prediction is off by 0.0019 deg
+after 24 ms and 0.013 deg after 48 ms, almost all yaw; 0.009 deg after 48 ms under
+-50 N, 1e-4 deg under -1 N, and as much with the plant's and the model's dry friction
+off (measured): a nonlinearity in the step's size, not the friction, which one
+linearisation at the declaring sample (before the static answer has changed the tensions
+by tens of newtons) cannot follow.  The stack's feedback takes part of it out.  The
+estimate's error counts most where it is largest: declared 2 samples after the onset
+the -100 N push read 17 N along y, and the plan that followed it turned the platform by
+0.17 deg (measured with the plant's earlier handling of drum reversals,
+:func:`cdpr.plant._reversed_speed`).
 
 A plan takes 0.074 s here, median (p99 0.097 s; ``benchmarks/transient_plan.py``): the
 linearisation, 84 periods of the model, 0.040 s of it; the QP (320 variables, up to 824
@@ -161,7 +169,8 @@ class TransientWeights:
     rotation : per rad of platform rotation (world rotation vector); 1 / (0.001 deg)
     position : per m of platform position error; 1 / (0.1 mm)
     tension : per N of tension away from the static answer's
-    torque : per N m of planned torque (keeps the plan small where the rest is flat)
+    torque : per N m of planned torque (keeps the plan small where the rest is flat; module
+        docstring, 6.)
     horizon : periods of planned torque, ``H``
     tail : periods after the planned torques that the cost still counts
     tension_margin : N inside the robot file's tension limits the plan keeps every cable
@@ -173,7 +182,7 @@ class TransientWeights:
     rotation: float = 1.0 / math.radians(0.001)
     position: float = 1e4
     tension: float = 0.05
-    torque: float = 20.0
+    torque: float = 5.0
     horizon: int = 40
     tail: int = 60
     tension_margin: float = 5.0
@@ -253,8 +262,12 @@ class TransientPlan:
         """``meas`` (the sample of ``cycle``) less what the plan predicts for it, for the
         stack: lengths ``+ rho theta_pred - l c S df`` (m), speeds ``+ rho omega_pred``
         (m/s), motor angles ``- theta_pred`` (rad), with ``told_change`` (3,) N the force
-        told to the stack now less what it was told before the onset.  ``meas`` itself
-        outside the plan."""
+        told to the stack *up to the previous cycle* less what it was told before the onset:
+        :meth:`Stack.update` corrects the encoder lengths with the previous cycle's tensions,
+        so a force told now reaches its stretch compensation a cycle later.  (Handed the
+        force told now, the stack's pose jumped by the stretch of the whole step for the
+        declaring sample: 0.04 deg of yaw in the forward kinematics on the -100 N push, which
+        the differentiator took in; measured.)  ``meas`` itself outside the plan."""
         q = cycle - self.onset - 1
         P = self.motion.shape[0]
         if not 0 <= q < P:

@@ -427,8 +427,16 @@ class WrenchStepDetector:
     force follows the observer's estimate by ``tracking`` per cycle (0.05: 20 ms), a slow
     Q-filter that keeps the feedback loop stable, and an estimate under ``deadband`` (N) is
     taken as zero: told, the floor raised the circle's orientation error away from the
-    events from 0.0062 to 0.0098 deg (measured).  ``floor`` (5 counts) is a margin over
-    the quiet innovations' ~2 counts per encoder (5.4 counts over the eight, measured).
+    events from 0.0062 to 0.0098 deg (measured).  The estimate wanders by several newtons
+    under a push too (the model's mismatch, as the floor): at 0.05 per cycle the circle
+    under the -100 N push turned the platform by 0.0104 deg, at 0.005 (200 ms) by 0.0056
+    and at 0 (the declared steps alone) by 0.0058 deg, the true push told by 0.0063 (10 s
+    excerpts, measured).  Slower following leaves a declared step's error longer, though:
+    at 0.005 the -100 N push at 2 s, declared 2-3 samples after its onset, turned the
+    platform by 0.132 deg against 0.118 at 0.05 (measured), so the default stays 0.05 and
+    ``micarosi_disturbance_planned``, whose re-plans refine each step, follows at 0.005.
+    ``floor`` (5 counts) is a margin over the quiet innovations' ~2 counts per encoder (5.4
+    counts over the eight, measured).
     With ``refine`` > 0 each declared step is fitted again ``refine`` samples later, on the
     innovations it was declared on and those since (with the declared force's signature
     added back: the jump took it in), and the difference is taken in and told at once

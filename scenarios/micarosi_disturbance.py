@@ -94,12 +94,13 @@ step, a torque transient planned on the observer's model linearised where the ro
 QP with tension bounds (:mod:`controllers.transient_plan`), the stack handed the
 measurement less the plan's prediction while it acts, the drums' Coulomb friction
 cancelled where the transient reverses them, steps declared 3 samples after their onset
-and re-planned on the estimate refined a sample later: 0.040 deg and 1.2 mm at most, the
-edges at 0.011-0.040 deg, and 0.019-0.040 deg over eight runs whose programmes differed by
-sub-percent changes, every edge but the payload's application (0.0154 deg) moving with
-them (the others between 0.008 and 0.026 deg, the payload's removal up to 0.040; a plan
-takes 0.074 s, not yet real time; handed the true steps at the declaring samples, 0.017
-deg, the payload's bound at 3 ms on the linear model 0.015 deg).  With pushes that rise
+and re-planned on the estimate refined a sample later, the told force then following
+the observer's estimate within 200 ms: 0.0153 deg and 1.0 mm at most, the edges at
+0.0068-0.0153 deg, 0.0153-0.0220 deg over three runs whose torque weights differed by 1 %
+(a plan takes 0.07 s, not yet real time); the peaks come 25-83 ms after the edges, where
+the linearised robot's prediction has left the robot (open loop at 8.9 s, -100 N: by
+0.0019 deg after 24 ms and 0.013 deg after 48 ms, mostly yaw, as much without any dry
+friction; measured), and 0.0063 deg away from the edges.  With pushes that rise
 over 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts,
 with the plain low-passed stretch tensions and the plant's earlier handling of drum
 reversals).  The criterion is kept as the issue states it, so the scenario reports
@@ -310,13 +311,14 @@ def run_planned(
     after their onset (:data:`PLANNED_SHORTEST`).  ``max_orient_error_fk_deg`` is here the
     pose the stack is handed (the measurement less the plan's prediction), not the forward
     kinematics of the encoders.  Each declared step is estimated again a sample later and re-planned on
-    (:data:`PLANNED_REFINE`; ``replans``).  Measured: 0.040 deg and 1.2 mm at most (0.140
-    deg and 1.5 mm observed without plans, 0.045-0.056 deg without the re-plans), the six
-    edges at 0.015, 0.040 (payload on, off), 0.011, 0.012 (-100 N), 0.011, 0.016 deg (+100
-    N; observed: 0.140, 0.125, 0.055, 0.116, 0.104, 0.072), six plans and six re-plans,
-    each within 0.1 s, no false alarm, tensions 9.1-141 N, 73-89 s here.  Sub-percent
-    changes of the programme move every edge but the payload's application by up to 0.025
-    deg (0.019-0.040 deg at most over eight runs; :mod:`controllers.transient_plan`)."""
+    (:data:`PLANNED_REFINE`; ``replans``).  ``event{i}_{start,end}_peak_after_ms`` say when
+    after each edge its peak came.  Measured: 0.0153 deg and 1.0 mm at most (0.140 deg and
+    1.5 mm observed without plans), the six edges at 0.0153, 0.0098 (payload on, off),
+    0.0144, 0.0068 (-100 N), 0.0149, 0.0068 deg (+100 N; observed: 0.140, 0.125, 0.055,
+    0.116, 0.104, 0.072), the peaks 32, 38, 25, 6, 83 and 7 ms after the edges, six plans
+    and six re-plans, each within 0.08 s, no false alarm, tensions 9.6-145 N, 0.0063 deg
+    away from the edges, 62 s here.  With the torque weight changed by 1 % either way,
+    0.0153 and 0.0220 deg at most (:mod:`controllers.transient_plan`)."""
     return _run(robot, seed, out, drive, known=False, observed=True, planned=True)
 
 
@@ -333,6 +335,13 @@ PLANNED_SHORTEST = 3
 #: the step again (:class:`WrenchStepDetector`'s ``refine``) and the transient is re-planned
 #: on it (:meth:`StepTransientPlanner.plan` with ``previous``).
 PLANNED_REFINE = 1
+
+#: How fast ``micarosi_disturbance_planned``'s told force follows the observer's estimate
+#: between declared steps (:class:`WrenchStepDetector`'s ``tracking``, per cycle: 200 ms).
+#: Its re-plans refine each step, and the estimate wanders by several newtons under a push:
+#: at the detector's default 0.05 the orientation away from the edges was 0.010-0.012 deg,
+#: at 0.005 0.0063 deg (measured over whole runs).
+PLANNED_TRACKING = 0.005
 
 #: The drives' torque path as the controller knows it: dead time and lag (s), module docstring.
 TORQUE_PATH = (TORQUE_DEAD_TIME, LAG)
@@ -402,8 +411,9 @@ def _run(
     detector = None
     if observer is not None:
         detector = WrenchStepDetector(
-            observer, shortest=PLANNED_SHORTEST if planned else 2, refine=PLANNED_REFINE if planned else 0
-        )
+            observer, shortest=PLANNED_SHORTEST if planned else 2, refine=PLANNED_REFINE if planned else 0,
+            tracking=PLANNED_TRACKING if planned else 0.05,
+        )  # fmt: skip
     estimate = np.zeros((n if observed else 0, 6))
     planner = StepTransientPlanner(stack, *TORQUE_PATH) if planned else None
     plans: list[TransientPlan] = []
@@ -440,7 +450,8 @@ def _run(
                         replans += 1
             plan = plans[-1] if plans and plans[-1].active(k) else None
             if plan is not None and tell is not None:
-                seen = plan.measurement(meas, k, (tell - told_before)[:3])
+                # told_level is still the last cycle's: what the stack's stretch compensation has
+                seen = plan.measurement(meas, k, (told_level - told_before)[:3])
                 o = stack.update(seen, circle(T[k]), tell)
             else:
                 o = stack.update(meas, circle(T[k]), tell)
@@ -500,9 +511,12 @@ def _run(
         "simulated_s": float(n_run * dt),
         "cycles_not_ok": float(len(statuses - {"ok"})),
     }
-    for i, e in enumerate(events):  # the peak over the second after each edge
+    for i, e in enumerate(events):  # the peak over the second after each edge, and when
         for edge, name in ((e["start"], "start"), (e["end"], "end")):
-            metrics[f"event{i}_{name}_orient_deg"] = _peak(rot_err[(T >= edge) & (T < edge + 1.0)])
+            after = (T >= edge) & (T < edge + 1.0)
+            metrics[f"event{i}_{name}_orient_deg"] = _peak(rot_err[after])
+            at = T[after][np.argmax(rot_err[after])] - edge if after.any() else math.nan
+            metrics[f"event{i}_{name}_peak_after_ms"] = round(float(at) * 1e3, 6)
     if detector is not None:
         first = int(round(OBSERVER_FROM_S / dt))  # the detector's first call
         declared_at = [T[first + c] for c, _, _ in detector.steps]

@@ -52,7 +52,8 @@ def _push(planned: bool) -> dict[str, object]:
                 obs.jump(PUSH, L)
                 if planned:
                     plan = planner.plan(obs.plant, obs.torque, circle(k * dt).pose, PUSH, L, ONSET)
-        seen = meas if plan is None else plan.measurement(meas, k, PUSH)
+        # the stack's stretch compensation takes a told force in a cycle later
+        seen = meas if plan is None else plan.measurement(meas, k, PUSH if k > ONSET + L else np.zeros(3))
         o = stack.update(seen, circle(k * dt), told)
         command = o.command
         if plan is not None:
@@ -86,23 +87,23 @@ def test_the_linearised_robot_predicts_the_rotation_of_the_first_milliseconds(ru
     """Until the stack's feedback could act on anything the plan did not foresee, the plan's
     prediction (a deviation) is what the robot does from where it was at the onset sample:
     within 25 % plus 2e-4 deg over the first 7 ms, while the step and the plan move it by up
-    to 0.005 deg (the circle's own rotation, 5e-4 deg here, changes little in that time);
-    by 10 ms what the plan did not foresee has grown to 0.002 deg (measured), which the
-    stack's feedback is left to take out."""
+    to 0.0034 deg (the circle's own rotation, 5e-4 deg here, changes little in that time);
+    what the plan did not foresee stays below 0.0007 deg over the first 10 ms (measured),
+    which the stack's feedback is left to take out."""
     plan = runs["planned"]["plan"]
     assert isinstance(plan, TransientPlan)
     early = runs["planned"]["early"]
     true = np.degrees(early[1:11] - early[0])  # samples ONSET + 1 .. ONSET + 10
     pred = np.degrees(plan.rotation[:10])
     err = np.linalg.norm(true - pred, axis=1)
-    assert np.linalg.norm(pred, axis=1).max() > 0.004  # a prediction that says something
+    assert np.linalg.norm(pred, axis=1).max() > 0.003  # a prediction that says something
     assert np.all(err[:7] <= 0.25 * np.linalg.norm(pred[:7], axis=1) + 2e-4), (true, pred)
-    assert err.max() < 0.003
+    assert err.max() < 0.0015
 
 
 def test_the_planned_transient_holds_the_push_within_the_criterion(runs):
     """Told the true force 2 ms late, the stack alone lets the push turn the platform by
-    0.083 deg over the 0.3 s after its onset; with the plan, 0.0057 deg (measured): within
+    0.083 deg over the 0.3 s after its onset; with the plan, 0.0039 deg (measured): within
     ``micarosi_disturbance``'s 0.01 deg, tensions inside the robot file's limits."""
     told, planned = runs["told"]["peak"], runs["planned"]["peak"]
     assert planned < 0.01 < told, (told, planned)
@@ -203,18 +204,18 @@ def test_the_plan_predicts_the_robot_for_25_ms_with_the_drums_coulomb_friction()
     assert (
         plan is not None and np.abs(plan.friction).max() > 0.5 * 2 * obs.plant.coulomb_level
     )  # drums reverse
-    assert max(pred) > 0.005, pred  # a prediction that says something
+    assert max(pred) > 0.003, pred  # a prediction that says something
     assert max(err) < 0.004, err
 
 
 def test_a_re_plan_on_the_same_estimate_keeps_the_plan():
     """Re-planned one sample later on the same force (what a refined estimate that agrees
     gives), the plan stays what it was: the first torque, sent, is kept, the rest is the
-    same programme over a window one period longer.  The torques agree within 3.0 % of the
-    largest, the predicted rotation within 0.0002 deg of a 0.0066 deg peak and the
-    tensions within 1.8 N (measured); on a force 10 N off along y the re-plan moves the
-    torques by half the largest and the tensions by 24 N.  A re-plan needs the planner's own last plan of
-    that onset, at fewer samples."""
+    same programme over a window one period longer.  The torques agree within 0.7 % of the
+    largest, the predicted rotation within 1e-5 deg of a 0.0048 deg peak and the
+    tensions within 0.3 N (measured); on a force 10 N off along y the re-plan moves the
+    torques by a third of the largest and the tensions by 27 N.  A re-plan needs the
+    planner's own last plan of that onset, at fewer samples."""
     drive, stack = circle_loop(ROBOT, {"events": []}, 0)
     obs = circle_observer(ROBOT, stack)
     planner = StepTransientPlanner(stack, *TORQUE_PATH)
@@ -225,12 +226,12 @@ def test_a_re_plan_on_the_same_estimate_keeps_the_plan():
     np.testing.assert_array_equal(again.told[L:], np.broadcast_to(PUSH, again.told[L:].shape))
     H = planner.weights.horizon
     scale = np.abs(first.torques[:H]).max()
-    assert np.abs(again.torques[: H - 5] - first.torques[1 : H - 4]).max() < 0.05 * scale
+    assert np.abs(again.torques[: H - 5] - first.torques[1 : H - 4]).max() < 0.02 * scale
     n = first.rotation.shape[0]
-    assert np.degrees(np.abs(again.rotation[:n] - first.rotation).max()) < 5e-4
-    assert np.abs(again.tensions[:n] - first.tensions).max() < 3.0
+    assert np.degrees(np.abs(again.rotation[:n] - first.rotation).max()) < 1e-4
+    assert np.abs(again.tensions[:n] - first.tensions).max() < 1.0
     other = planner.plan(obs.plant, obs.torque, pose, PUSH + [0.0, 10.0, 0.0], L + 1, 0, first)
-    assert np.abs(other.torques[: H - 1] - first.torques[1:H]).max() > 0.3 * scale
+    assert np.abs(other.torques[: H - 1] - first.torques[1:H]).max() > 0.2 * scale
     assert np.abs(other.tensions[:n] - first.tensions).max() > 15.0
     with pytest.raises(ValueError, match="fewer"):
         planner.plan(obs.plant, obs.torque, pose, PUSH, L, 0, first)  # not later

@@ -81,7 +81,7 @@ def test_planned_transients_cut_what_an_observed_push_turns():
     against ``micarosi_disturbance_observed``'s: the push is declared once (3 samples after
     its onset), one plan is made and solved and re-planned once on the estimate refined a
     sample later, and over the second after the onset the platform turns by less than a
-    fifth as much (0.0096 against 0.118 deg, measured: within the criterion's 0.01 deg at
+    fifth as much (0.0087 against 0.118 deg, measured: within the criterion's 0.01 deg at
     this step), the true tensions inside the limits."""
     events = [{"start": 2.0, "end": 9.0, "wrench": [-100.0, 0, 0, 0, 0, 0]}]
     runs = {
