@@ -138,8 +138,12 @@ def test_feed_takes_state_and_events_from_zenoh_and_dedupes_events() -> None:
                 if got is not None and got.pose[0] == 0.042 and feed.status().source == "zenoh":
                     break
             assert got is not None and got.pose[0] == 0.042
+            # the event subscriber is declared after the state one and may be matched later:
+            # the event goes on being published (its repeats are dropped), or a run whose first
+            # state arrived before that match would never see it (seen once in CI)
             for k in range(30):  # 50 Hz for 0.6 s
                 pub.put(encode(_msg(2000 + k, x=0.043)))
+                ev.put(json.dumps({"v": 1, "seq": 2, "kind": "gains", "reason": "changed"}).encode())
                 time.sleep(0.02)
             assert feed.latest().pose[0] == 0.043 and feed.latest().seq == 2029
             assert feed.status().source == "zenoh" and 20 <= feed.status().zenoh_hz <= 60
