@@ -317,7 +317,7 @@ def run_planned(
     0.0144, 0.0068 (-100 N), 0.0149, 0.0068 deg (+100 N; observed: 0.140, 0.125, 0.055,
     0.116, 0.104, 0.072), the peaks 32, 38, 25, 6, 83 and 7 ms after the edges, six plans
     and six re-plans, each within 0.08 s, no false alarm, tensions 9.6-145 N, 0.0063 deg
-    away from the edges, 62 s here.  With the torque weight changed by 1 % either way,
+    away from the edges, 62-80 s here.  With the torque weight changed by 1 % either way,
     0.0153 and 0.0220 deg at most (:mod:`controllers.transient_plan`)."""
     return _run(robot, seed, out, drive, known=False, observed=True, planned=True)
 
@@ -410,10 +410,10 @@ def _run(
     observer = circle_observer(robot, stack) if observed else None
     detector = None
     if observer is not None:
-        detector = WrenchStepDetector(
-            observer, shortest=PLANNED_SHORTEST if planned else 2, refine=PLANNED_REFINE if planned else 0,
-            tracking=PLANNED_TRACKING if planned else 0.05,
-        )  # fmt: skip
+        planned_detector: dict[str, Any] = {
+            "shortest": PLANNED_SHORTEST, "refine": PLANNED_REFINE, "tracking": PLANNED_TRACKING
+        }  # fmt: skip
+        detector = WrenchStepDetector(observer, **(planned_detector if planned else {"shortest": 2}))
     estimate = np.zeros((n if observed else 0, 6))
     planner = StepTransientPlanner(stack, *TORQUE_PATH) if planned else None
     plans: list[TransientPlan] = []

@@ -82,7 +82,10 @@ def test_planned_transients_cut_what_an_observed_push_turns():
     its onset), one plan is made and solved and re-planned once on the estimate refined a
     sample later, and over the second after the onset the platform turns by less than a
     fifth as much (0.0087 against 0.118 deg, measured: within the criterion's 0.01 deg at
-    this step), the true tensions inside the limits."""
+    this step), the true tensions inside the limits.  The pose the stack is handed (the
+    measurement less the plan's prediction) stays as quiet: 0.0078 deg at most; handed the
+    force told in the same cycle, whose stretch the stack's compensation takes in only a
+    cycle later (:meth:`TransientPlan.measurement`), it jumped to 0.072 deg (measured)."""
     events = [{"start": 2.0, "end": 9.0, "wrench": [-100.0, 0, 0, 0, 0, 0]}]
     runs = {
         name: _run(ROBOT, 0, None, None, known=False, observed=True, planned=name == "planned",
@@ -94,4 +97,5 @@ def test_planned_transients_cut_what_an_observed_push_turns():
     assert planned["declared_steps"] == 1 and planned["false_alarms"] == 0
     assert planned["detected_after_ms"] == 3
     assert planned["event0_start_orient_deg"] < 0.2 * observed["event0_start_orient_deg"]
+    assert planned["max_orient_error_fk_deg"] < 0.02
     assert ROBOT.tension.min <= planned["min_tension_N"] and planned["max_tension_N"] <= ROBOT.tension.max
