@@ -105,15 +105,20 @@ samples after their onset and re-planned a sample later) the peak falls from 0.1
 ``W_u`` = 20: 0.0176--0.0227 deg over three runs; measured).  At this scale the loop
 answers sub-percent changes of the torques by as much as the criterion, so variants are
 judged over several runs.  The peaks now come 25--83 ms after the edges, not in the
-first milliseconds: there the linearised robot has left the robot.  Open loop (the
-stack's commands of a run without the step replayed, plus the static answer and the
-plan), at 8.9 s on the circle under the -100 N push, the prediction is off by 0.0019 deg
-after 24 ms and 0.013 deg after 48 ms, almost all yaw; 0.009 deg after 48 ms under
--50 N, 1e-4 deg under -1 N, and as much with the plant's and the model's dry friction
-off (measured): a nonlinearity in the step's size, not the friction, which one
-linearisation at the declaring sample (before the static answer has changed the tensions
-by tens of newtons) cannot follow.  The stack's feedback takes part of it out.  The
-estimate's error counts most where it is largest: declared 2 samples after the onset
+first milliseconds, and not from the model: open loop (the stack's commands of a run
+without the step replayed, plus the static answer and the plan), at 8.9 s on the circle
+under the -100 N push, the robot stays within 0.0016 deg of the prediction after 24 ms
+and 0.0018 deg after 48 ms, with the replayed static answer following the pose along the
+circle as the stack's does.  Held at the declaring pose's ``S f`` instead, the robot
+yawed away: 0.013 deg after 48 ms, exactly linear in the step (1.31e-4 / 1.31e-3 /
+0.0131 deg for -1 / -10 / -100 N without dry friction) and the same for a tenth or ten
+times the linearisation's steps (measured).  In the loop the stack's answer does follow
+the pose, yet the peak stays about 30 ms after the edge (0.013 and 0.014 deg for the
+push and the payload at 8.9 s); handing the stack the correction with ``S`` at the
+present pose (the push 0.015 deg, the payload's removal 0.017 against 0.010) or fading it
+out from 15 ms on (0.013 / 0.014 deg) did not lower it (measured).  What the stack's
+feedback does in those 30 ms is the open question.  The estimate's error counts most
+where it is largest: declared 2 samples after the onset
 the -100 N push read 17 N along y, and the plan that followed it turned the platform by
 0.17 deg (measured with the plant's earlier handling of drum reversals,
 :func:`cdpr.plant._reversed_speed`).
