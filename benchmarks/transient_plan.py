@@ -3,7 +3,7 @@
 ``micarosi_disturbance_planned`` plans, at each step its detector declares, a
 :class:`controllers.transient_plan.TransientPlan`: the observer's model linearised where
 the robot is (:func:`cdpr.linearisation.linearise_period`, 84 periods of the model), the
-responses over the plan's horizon and the QP with the tension bounds (OSQP).  This runs the
+responses over the plan's horizon and the QP with the tension bounds (DAQP).  This runs the
 circle (4.33) under the scenario's stack with the observer following it and, every
 ``--every`` cycles, plans the answer to a -100 N push declared 3 samples after its onset
 from a copy of the observer that takes it in (:meth:`ModelWrenchObserver.jump`; the push

@@ -467,16 +467,16 @@ class StepTransientPlanner:
             lm.tension = lm.tension - Cf @ free[L - 1]
             lm.speed = lm.speed - free[L - 1, lm.angles + m : lm.angles + 2 * m]
 
-        def rows(Z: FloatArray) -> FloatArray:
-            """The residual rows (rotation, position, tension) of state responses Z (K, N, c)."""
-            rot = w.rotation * Z[:, 3:6]
-            pos = w.position * Z[:, 0:3]
-            ten = w.tension * np.einsum("ij,kjc->kic", Cf, Z)
-            return np.concatenate([rot.reshape(-1, Z.shape[2]), pos.reshape(-1, Z.shape[2]),
-                                   ten.reshape(-1, Z.shape[2])])  # fmt: skip
+        def rows(Z: FloatArray, T: FloatArray) -> FloatArray:
+            """The residual rows (rotation, position, tension) of state responses Z (K, N, c)
+            whose tensions are T (K, m, c)."""
+            c = Z.shape[2]
+            rot, pos = (w.rotation * Z[:, 3:6]).reshape(-1, c), (w.position * Z[:, 0:3]).reshape(-1, c)
+            return np.concatenate([rot, pos, (w.tension * T).reshape(-1, c)])
 
-        Psi = rows(cols)
-        Ct = np.einsum("ij,kjc->kic", Cf, cols).reshape(K * m, H * m)
+        Ct3 = np.einsum("ij,kjc->kic", Cf, cols)  # (K, m, nv) the tensions per planned torque
+        Psi = rows(cols, Ct3)
+        Ct = Ct3.reshape(K * m, H * m)
         before = np.broadcast_to(lm.tension, (K, m))
         # the drums' Coulomb friction (module docstring, 4.): before the plan's first torque
         # arrives (period L + dead), the step, the static answer and what was sent decide which
@@ -488,7 +488,7 @@ class StepTransientPlanner:
         known = free + self._respond(F, lm.Bd, d)  # (K, N) all but the planned torques
         nv = H * m
         Hq = np.ascontiguousarray(Psi.T @ Psi + w.torque**2 * np.eye(nv))
-        r0 = rows(known[:, :, None])[:, 0]
+        r0 = rows(known[:, :, None], (known @ Cf.T)[:, :, None])[:, 0]
         r0[-K * m :] -= w.tension * np.tile(S @ f, K)  # tensions count from the static answer S f
         q_lin = Psi.T @ r0
         # bound only the tensions the planned torques reach (before they arrive, through the

@@ -450,7 +450,7 @@ def _run(
                         replans += 1
             plan = plans[-1] if plans and plans[-1].active(k) else None
             if plan is not None and tell is not None:
-                # told_level is still the last cycle's: what the stack's stretch compensation has
+                # told_level is still the last cycle's: what the stack's stretch compensation has taken in
                 seen = plan.measurement(meas, k, (told_level - told_before)[:3])
                 o = stack.update(seen, circle(T[k]), tell)
             else:
