@@ -536,4 +536,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run as ``python -m server.cli``: through the imported module, so that the errors the
+    # subcommands raise (``server.cli.UsageError``) are the classes ``main`` catches
+    from server.cli import main as _main
+
+    sys.exit(_main())

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import errno
 import os
 import queue
 import signal
@@ -148,17 +149,28 @@ def run_service(args: argparse.Namespace, out: Any = None) -> int:
 
     out = out or sys.stdout
     robot = load_robot(args.robot)
-    token_path = default_state_dir() / "token"
-    token, created = load_or_create_token(token_path)
-    bus = None if args.no_zenoh else BusConfig(listen=(f"tcp/127.0.0.1:{args.zenoh_port}",),
-                                               connect=tuple(args.zenoh_connect or ()))  # fmt: skip
-    record_dir = args.record_dir if args.record else None
-    svc = Service(
-        robot, ServiceConfig(rate_hz=args.rate, drive=args.drive, record_dir=record_dir, bus=bus,
-                             state_hz=min(args.state_rate, args.rate),
-                             realtime_priority=args.realtime, cpus=_cpus(args.cpus)),
-    )  # fmt: skip
-    sock = bind(args.host, args.port)
+    try:  # first, before anything is built: a second service on the same port is refused
+        sock = bind(args.host, args.port)
+    except OSError as e:
+        from server.cli import UsageError
+
+        busy = e.errno == errno.EADDRINUSE
+        why = "is in use (another `cdpr serve`?)" if busy else f"cannot be bound: {e.strerror}"
+        raise UsageError(f"--port: {args.host}:{args.port} {why}; stop it or pass another --port") from None
+    try:
+        token_path = default_state_dir() / "token"
+        token, created = load_or_create_token(token_path)
+        bus = None if args.no_zenoh else BusConfig(listen=(f"tcp/127.0.0.1:{args.zenoh_port}",),
+                                                   connect=tuple(args.zenoh_connect or ()))  # fmt: skip
+        record_dir = args.record_dir if args.record else None
+        svc = Service(
+            robot, ServiceConfig(rate_hz=args.rate, drive=args.drive, record_dir=record_dir, bus=bus,
+                                 state_hz=min(args.state_rate, args.rate),
+                                 realtime_priority=args.realtime, cpus=_cpus(args.cpus)),
+        )  # fmt: skip
+    except BaseException:
+        sock.close()  # the port is released whatever stopped the start
+        raise
     host, port = sock.getsockname()[:2]
     console: subprocess.Popen[str] | None = None
     try:

@@ -502,3 +502,19 @@ def test_the_loop_start_reports_progress_and_a_wait_too_short_ends_the_process()
         assert svc.loop.process.is_alive() and all(s >= 15.0 for s in seen)
     finally:
         svc.close()
+
+
+def test_serve_on_a_port_in_use_says_so_and_starts_nothing(tmp_path: Path) -> None:
+    """A second ``cdpr serve`` on the port of a running one is refused before anything is
+    built: a one-line error naming the port, exit code 2, no traceback, no token written."""
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen(1)
+        port = held.getsockname()[1]
+        env = {**os.environ, "CDPR_STATE_DIR": str(tmp_path / "state")}
+        cmd = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--no-zenoh", "--no-console"]
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    assert f"127.0.0.1:{port} is in use" in res.stderr and "Traceback" not in res.stderr
+    assert "starting the control loop" not in res.stdout
+    assert not (tmp_path / "state" / "token").exists()
