@@ -783,6 +783,12 @@ def _run(cfg: LoopConfig, shm_name: str, cmd: Connection, events: Connection, ri
                 if parent is not None and not parent.is_alive():
                     break
     finally:
+        # stopping now: a SIGTERM has nothing more to ask.  Ignored rather than handled,
+        # because the interpreter's exit puts a Python-handled signal back to its default
+        # action, and one still arriving then (a burst, with this process at real-time
+        # priority running ahead of the sender) would end it by SIGTERM (exit code -15)
+        # instead of its normal way out; an ignored signal stays ignored through the exit.
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         try:
             drive.stop()
         finally:
