@@ -101,27 +101,35 @@ turns the platform by 0.083 deg and with the plan by 0.0039 deg
 (``tests/controllers/test_transient_plan.py``); in ``micarosi_disturbance_observed``'s
 loop with the detector's estimates (``micarosi_disturbance_planned``, steps declared 3
 samples after their onset and re-planned a sample later) the peak falls from 0.140 to
-0.0153 deg, and to 0.0153 and 0.0220 deg with ``W_u`` changed by 1 % either way (with
-``W_u`` = 20: 0.0176--0.0227 deg over three runs; measured).  At this scale the loop
-answers sub-percent changes of the torques by as much as the criterion, so variants are
-judged over several runs.  The peaks now come 25--83 ms after the edges, not in the
-first milliseconds, and not from the model: open loop (the stack's commands of a run
-without the step replayed, plus the static answer and the plan), at 8.9 s on the circle
-under the -100 N push, the robot stays within 0.0016 deg of the prediction after 24 ms
-and 0.0018 deg after 48 ms, with the replayed static answer following the pose along the
-circle as the stack's does.  Held at the declaring pose's ``S f`` instead, the robot
-yawed away: 0.013 deg after 48 ms, exactly linear in the step (1.31e-4 / 1.31e-3 /
-0.0131 deg for -1 / -10 / -100 N without dry friction) and the same for a tenth or ten
-times the linearisation's steps (measured).  In the loop the stack's answer does follow
-the pose, yet the peak stays about 30 ms after the edge (0.013 and 0.014 deg for the
-push and the payload at 8.9 s); handing the stack the correction with ``S`` at the
-present pose (the push 0.015 deg, the payload's removal 0.017 against 0.010) or fading it
-out from 15 ms on (0.013 / 0.014 deg) did not lower it (measured).  What the stack's
-feedback does in those 30 ms is the open question.  The estimate's error counts most
-where it is largest: declared 2 samples after the onset
-the -100 N push read 17 N along y, and the plan that followed it turned the platform by
-0.17 deg (measured with the plant's earlier handling of drum reversals,
-:func:`cdpr.plant._reversed_speed`).
+0.0153 deg, five of the six edges within 0.01 deg, and to 0.0153 and 0.0220 deg with
+``W_u`` changed by 1 % either way (with ``W_u`` = 20: 0.0176--0.0227 deg over three runs;
+measured).  At this scale the loop answers sub-percent changes of the torques by as much
+as the criterion, so variants are judged over several runs.
+
+What is left is the estimate's error.  With each declared step's force replaced by the
+true step at the same sample (``micarosi_disturbance_planned_true``) the peak is
+0.0104 deg, every edge's 6--7 ms after it, where the plans predict theirs (the
+payload's predicted 0.0102 deg), and with ``W_u`` = 2 or 1 per N m 0.0093 and 0.0085
+deg: the whole run within the criterion (measured).  With the detector's estimates the
+peaks that pass 0.01 deg come 25--83 ms after the edge instead: the stack's answer to
+the estimate's error, a step it was not told, which the thesis's stack lets through at
+about 0.007 deg per N if it scales as the untold 50 N payload's 0.34 deg does (the
+payload's estimate was 2.3 N off after its refit, its peak 0.0153 deg at 32 ms).
+Refits at more samples did not help (at each of the first two samples after the
+declaration: 0.0126, 0.0171 and 0.0167 deg over three whole runs, ``W_u`` 5, 4.95 and
+5.05; three samples: 0.0158 deg;
+:class:`~controllers.wrench_kalman.WrenchStepDetector`), nor did fitting on the
+signature of this module's linearisation, which differs from the observer filter's by
+0.4--2 % over 4 samples (measured).  Open loop (the stack's commands of a run without
+the step replayed, plus the static answer and the plan), at 8.9 s on the circle under
+the -100 N push, the robot stays within 0.0016 deg of the prediction after 24 ms and
+0.0018 deg after 48 ms, with the replayed static answer following the pose along the
+circle as the stack's does (held at the declaring pose's ``S f`` instead, it yawed
+away by 0.013 deg after 48 ms, linear in the step: the constant answer's error along
+the circle).  The estimate's error counts most where it is largest: declared 2 samples
+after the onset the -100 N push read 17 N along y, and the plan that followed it
+turned the platform by 0.17 deg (measured with the plant's earlier handling of drum
+reversals, :func:`cdpr.plant._reversed_speed`).
 
 A plan takes 0.074 s here, median (p99 0.097 s; ``benchmarks/transient_plan.py``): the
 linearisation, 84 periods of the model, 0.040 s of it; the QP (320 variables, up to 824
@@ -219,6 +227,8 @@ class TransientPlan:
     force : (3,) N, the declared step
     torques : (K - L, m) N m, added to the stack's motor torques at cycles ``onset + L + i``:
         the planned torques (the first ``H``) plus the friction cancellation
+    sent : (L, m) N m, what the earlier plans of the same step (a re-plan's ``previous`` and
+        theirs) sent at cycles ``onset .. onset + L - 1``; zero for a first plan
     motion : (K, 2m) predicted deviation of the motor angles (rad) and speeds (rad/s) at the
         samples ``onset + 1 + q``, of the step, the stack's static answer and the torques
     rotation : (K, 3) rad, the predicted platform rotation (world rotation vector)
@@ -240,6 +250,7 @@ class TransientPlan:
     samples: int
     force: FloatArray
     torques: FloatArray
+    sent: FloatArray
     motion: FloatArray
     rotation: FloatArray
     tensions: FloatArray
@@ -443,8 +454,9 @@ class StepTransientPlanner:
         # what the stack is told per period and what the drives were already sent
         told = np.zeros((K, 3))
         commands = np.zeros((K, m))
-        if previous is not None:
+        if previous is not None:  # a chain of re-plans: all the earlier ones sent stays
             told[:L] = previous.told[:L]
+            commands[: previous.samples] = previous.sent
             commands[previous.samples : L] = previous.torques[: L - previous.samples]
         told[L:] = f
         comp = self.stack.rho[:, None] * S  # (m, 3) N m per N: the stack's static answer
@@ -531,6 +543,7 @@ class StepTransientPlanner:
             samples=L,
             force=f.copy(),
             torques=commands[L:],
+            sent=commands[:L].copy(),
             motion=Xs[:, lm.angles : lm.angles + 2 * m].copy(),  # angles, speeds
             rotation=Xs[:, 3:6].copy(),
             tensions=before + Xs @ Cf.T,

@@ -437,11 +437,15 @@ class WrenchStepDetector:
     ``micarosi_disturbance_planned``, whose re-plans refine each step, follows at 0.005.
     ``floor`` (5 counts) is a margin over the quiet innovations' ~2 counts per encoder (5.4
     counts over the eight, measured).
-    With ``refine`` > 0 each declared step is fitted again ``refine`` samples later, on the
-    innovations it was declared on and those since (with the declared force's signature
-    added back: the jump took it in), and the difference is taken in and told at once
-    (``refined``); in ``micarosi_disturbance_planned`` one sample later the six edges'
-    errors fell from 1.7--10.3 to 2.4--3.3 N (measured).
+    With ``refine`` > 0 each declared step is fitted again at each of the ``refine`` samples
+    after its declaration, on the innovations it was declared on and those since (each with
+    the signature of the force the observer had taken in when it came added back: the jumps
+    took it in), and the difference is taken in and told at once (``refined``); in
+    ``micarosi_disturbance_planned`` one sample later the six edges' errors fell from
+    1.7--10.3 to 2.4--3.3 N (measured).  Later refits gain little: the quantisation alone
+    leaves 0.4 N (one standard deviation per axis) from 3 samples on, and the model's
+    mismatch more (the payload, -50 N: (2.6, 3.5, -48.6) N declared at 3 samples, then
+    (0.8, 1.5, -48.5), (0.6, 1.4, -48.8), (0.2, 1.6, -49.3) N; measured).
 
     Measured on ``micarosi_disturbance_observed``'s 160 s: the six steps (the payload on and
     off, each push on and off) were declared 2 or 3 ms after their onset within 2--14 N of
@@ -480,10 +484,12 @@ class WrenchStepDetector:
         self._fits: dict[tuple[int, int], tuple[FloatArray, FloatArray]] = {}
         #: (cycle, samples after the onset, force (3,) N) of every step declared; cycles count the calls
         self.steps: list[tuple[int, int, np.ndarray]] = []
-        #: the same of every re-estimate ``refine`` samples after a declaration (the whole step)
+        #: the same of every re-estimate, 1 .. ``refine`` samples after a declaration (the whole step)
         self.refined: list[tuple[int, int, np.ndarray]] = []
         self._onset: list[FloatArray] = []  # the innovations a declaration was fitted on
-        self._after: list[FloatArray] | None = None  # those since, while a re-estimate is due
+        # those since, each with the force taken in when it came, while re-estimates are due
+        self._after: list[tuple[FloatArray, FloatArray]] | None = None
+        self._taken = np.zeros(3)  # the last declared step's force as the observer has taken it in
 
     def _fit(self, filter_index: int, samples: int) -> tuple[FloatArray, FloatArray]:
         """The stacked signature (samples m, 3) of the filter in use and its pseudo-inverse (cached)."""
@@ -495,28 +501,31 @@ class WrenchStepDetector:
 
     def _re_estimate(self) -> None:
         """Fit the last declared step again on the ``L`` innovations it was found with and the
-        ``refine`` since (those with the declared force's signature added back: the jump took
-        it in), take the difference in and tell it (module docstring)."""
+        ``n`` since (each with the signature of the force the observer had taken in when it
+        came added back: the jumps took it in), take the difference in and tell it (module
+        docstring)."""
         obs = self.observer
-        _, L, f = self.steps[-1]
-        R = self.refine
-        S, S_pinv = self._fit(obs.active, L + R)  # ((L + R) m, 3) rad per N, stacked
+        _, L, _ = self.steps[-1]
+        after = self._after or []
+        n = len(after)
+        S, S_pinv = self._fit(obs.active, L + n)  # ((L + n) m, 3) rad per N, stacked
         m = obs.plant.params.m
-        after = [nu + S[(L + i) * m : (L + i + 1) * m] @ f for i, nu in enumerate(self._after or [])]
-        whole = S_pinv @ np.concatenate([*self._onset, *after])
-        obs.jump(whole - f, L + R)
-        self._level = self._level + (whole - f)
-        self.refined.append((self._cycle, L + R, whole))
-        self._after = None
+        back = [nu + S[(L + i) * m : (L + i + 1) * m] @ f for i, (nu, f) in enumerate(after)]
+        whole = S_pinv @ np.concatenate([*self._onset, *back])
+        obs.jump(whole - self._taken, L + n)
+        self._level = self._level + (whole - self._taken)
+        self._taken = whole
+        self.refined.append((self._cycle, L + n, whole))
+        if n >= self.refine:
+            self._after = None
 
     def __call__(self) -> FloatArray:
         """The wrench (6,) to tell the controller this cycle (force only, moments zero)."""
         obs = self.observer
         self._history = [*self._history, obs.innovation.copy()][-self.longest :]
         if self._after is not None:
-            self._after.append(obs.innovation.copy())
-            if len(self._after) == self.refine:
-                self._re_estimate()
+            self._after.append((obs.innovation.copy(), self._taken))
+            self._re_estimate()
         if self._quiet > 0:
             self._quiet -= 1
         else:
@@ -535,6 +544,7 @@ class WrenchStepDetector:
                 obs.jump(f, L)
                 self._level = self._level + f
                 self.steps.append((self._cycle, L, f))
+                self._taken = f
                 if self.refine > 0:
                     self._onset, self._after = self._history[-L:], []
                 self._history = []
@@ -544,4 +554,23 @@ class WrenchStepDetector:
             target = np.zeros(3)  # the floor is not told
         self._level = self._level + self.tracking * (target - self._level)
         self._cycle += 1
+        return np.concatenate([self._level, np.zeros(3)])
+
+    def replace_step(self, force: npt.ArrayLike) -> FloatArray:
+        """Replace the last declared step's force, as the observer has taken it in (declared or
+        refitted), by ``force`` (3,) N from a better source: a force sensor, or in simulation
+        the true step (``micarosi_disturbance_planned_true``).  The observer and the told
+        force take the difference in, as for a refit, and refits still due are dropped;
+        ``steps`` and ``refined`` keep the detector's own estimates.  Call it after the
+        cycle's :meth:`__call__`; returns the wrench (6,) to tell the controller now."""
+        if not self.steps:
+            raise ValueError("no step has been declared: nothing to replace")
+        f = np.asarray(force, dtype=float)
+        if f.shape != (3,) or not np.all(np.isfinite(f)):
+            raise ValueError(f"force must be a finite (3,) force (N), got {force!r}")
+        cycle, L, _ = self.steps[-1]
+        self.observer.jump(f - self._taken, L + self._cycle - 1 - cycle)  # samples since the onset
+        self._level = self._level + (f - self._taken)
+        self._taken = f.copy()
+        self._after = None
         return np.concatenate([self._level, np.zeros(3)])

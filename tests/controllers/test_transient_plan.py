@@ -113,7 +113,7 @@ def test_the_planned_transient_holds_the_push_within_the_criterion(runs):
 def _plan(m: int = 2) -> TransientPlan:
     K = 4
     return TransientPlan(
-        onset=10, samples=2, force=np.array([1.0, 0, 0]), torques=np.ones((2, m)),
+        onset=10, samples=2, force=np.array([1.0, 0, 0]), torques=np.ones((2, m)), sent=np.zeros((2, m)),
         motion=np.arange(K * 2 * m, dtype=float).reshape(K, 2 * m) * 1e-3,
         rotation=np.zeros((K, 3)), tensions=np.full((K, m), 50.0), told=np.zeros((K, 3)),
         sensitivity=np.array([[1.0, 0, 0], [-1.0, 0, 0]]), rho=np.array([0.02, 0.02]), compliance=1e-4,
@@ -214,8 +214,9 @@ def test_a_re_plan_on_the_same_estimate_keeps_the_plan():
     same programme over a window one period longer.  The torques agree within 0.7 % of the
     largest, the predicted rotation within 1e-5 deg of a 0.0048 deg peak and the
     tensions within 0.3 N (measured); on a force 10 N off along y the re-plan moves the
-    torques by a third of the largest and the tensions by 27 N.  A re-plan needs the
-    planner's own last plan of that onset, at fewer samples."""
+    torques by a third of the largest and the tensions by 27 N.  A re-plan of a re-plan
+    keeps what both earlier plans sent (``sent``) and stays the plan too.  A re-plan needs
+    the planner's own last plan of that onset, at fewer samples."""
     drive, stack = circle_loop(ROBOT, {"events": []}, 0)
     obs = circle_observer(ROBOT, stack)
     planner = StepTransientPlanner(stack, *TORQUE_PATH)
@@ -230,6 +231,12 @@ def test_a_re_plan_on_the_same_estimate_keeps_the_plan():
     n = first.rotation.shape[0]
     assert np.degrees(np.abs(again.rotation[:n] - first.rotation).max()) < 1e-4
     assert np.abs(again.tensions[:n] - first.tensions).max() < 1.0
+    third = planner.plan(obs.plant, obs.torque, pose, PUSH, L + 2, 0, again)
+    assert not first.sent.any() and first.sent.shape == (L, ROBOT.m)
+    np.testing.assert_array_equal(third.sent[L], first.torques[0])  # sent by the first plan
+    np.testing.assert_array_equal(third.sent[L + 1], again.torques[0])  # and by the re-plan
+    assert np.abs(third.torques[: H - 5] - first.torques[2 : H - 3]).max() < 0.02 * scale
+    assert np.degrees(np.abs(third.rotation[:n] - first.rotation).max()) < 1e-4
     other = planner.plan(obs.plant, obs.torque, pose, PUSH + [0.0, 10.0, 0.0], L + 1, 0, first)
     assert np.abs(other.torques[: H - 1] - first.torques[1:H]).max() > 0.2 * scale
     assert np.abs(other.tensions[:n] - first.tensions).max() > 15.0

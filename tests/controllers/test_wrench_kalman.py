@@ -225,6 +225,79 @@ def test_step_detector_re_estimates_a_declared_step_on_the_samples_since(start) 
     assert abs(told[1] - declared[1]) > 0.5 * abs(refit[1] - declared[1])  # told moves with it
 
 
+def test_step_detector_re_estimates_at_each_sample_up_to_refine(start) -> None:
+    """With ``refine=2`` the declared step is fitted again one and two samples after its
+    declaration, each time on every innovation since the onset with the signature of the
+    force the observer had taken in when it came added back: the second refit is the
+    least-squares force of all four samples, and the observer has taken in exactly the
+    declared step and the two refits' differences; no third refit follows."""
+    drive, stack = circle_loop(ROBOT, {"events": []}, 0)
+    obs = circle_observer(ROBOT, stack)
+    det = WrenchStepDetector(obs, refractory=10, refine=2)
+    sig = obs.signature(4)[0]
+    force = np.array([-100.0, 5.0, -10.0])
+    nus = [sig[0] @ force, sig[1] @ (force + [0.0, 15.0, 0.0])]  # the second sample disturbed
+    det()
+    w_before = obs.wrench
+    for nu in nus:
+        obs.innovation = nu
+        det()
+    _, samples, declared = det.steps[0]
+    assert samples == 2
+    obs.innovation = sig[2] @ (force - declared)  # what the filter sees after the jump
+    before = det()
+    first = det.refined[0][2]
+    obs.innovation = sig[3] @ (force - first)  # and after the first refit's jump
+    told = det()
+    assert [r[1] for r in det.refined] == [3, 4]
+    second = det.refined[1][2]
+    rows = np.concatenate([*nus, sig[2] @ force, sig[3] @ force])
+    np.testing.assert_allclose(second, np.linalg.lstsq(sig.reshape(-1, 3), rows, rcond=None)[0], atol=1e-6)
+    assert np.linalg.norm(second - force) < np.linalg.norm(first - force) < np.linalg.norm(declared - force)
+    _, _, dw = obs.signature(4)
+    taken = dw[1] @ declared + dw[2] @ (first - declared) + dw[3] @ (second - first)
+    np.testing.assert_allclose(obs.wrench - w_before, taken, atol=1e-9)
+    level = before[:3] + (second - first)  # told at once, then followed by ``tracking`` as ever
+    target = obs.wrench[:3] if np.linalg.norm(obs.wrench[:3]) >= det.deadband else np.zeros(3)
+    np.testing.assert_allclose(told[:3], level + det.tracking * (target - level), atol=1e-9)
+    obs.innovation = sig[0] @ force
+    det()
+    assert len(det.refined) == 2 and len(det.steps) == 1
+
+
+def test_step_detector_takes_a_better_force_in_for_its_last_step(start) -> None:
+    """``replace_step`` swaps the last declared step's force for one from a better source
+    (a force sensor; in simulation the true step): the observer takes the difference in as
+    a jump from the onset, the told force moves by it at once, a refit still due is dropped;
+    with no step declared, or a force that is not a finite (3,) vector, it refuses."""
+    drive, stack = circle_loop(ROBOT, {"events": []}, 0)
+    obs = circle_observer(ROBOT, stack)
+    det = WrenchStepDetector(obs, refractory=10, refine=1)
+    with pytest.raises(ValueError, match="no step"):
+        det.replace_step([1.0, 0.0, 0.0])
+    sig = obs.signature(3)[0]
+    force = np.array([-100.0, 5.0, -10.0])
+    det()
+    for j in range(2):
+        obs.innovation = sig[j] @ (force + [0.0, 15.0, 0.0])
+        told = det()
+    _, L, declared = det.steps[0]
+    w_before = obs.wrench
+    now = det.replace_step(force)
+    _, _, dw = obs.signature(L)
+    np.testing.assert_allclose(obs.wrench - w_before, dw[L - 1] @ (force - declared), atol=1e-9)
+    np.testing.assert_allclose(now[:3] - told[:3], force - declared, atol=1e-9)
+    assert not now[3:].any()
+    np.testing.assert_array_equal(det.steps[0][2], declared)  # the detector's own estimate kept
+    obs.innovation = np.zeros(ROBOT.m)
+    det()
+    assert det.refined == []  # the refit was dropped
+    with pytest.raises(ValueError, match="finite"):
+        det.replace_step([math.nan, 0.0, 0.0])
+    with pytest.raises(ValueError, match="finite"):
+        det.replace_step([1.0, 0.0])
+
+
 def test_step_detector_declares_a_step_from_its_signature(start) -> None:
     """Innovations that are exactly a 100 N step's signature: declared two samples after the
     onset with that force (the least-squares fit of the likelihood-ratio test is exact),
