@@ -51,7 +51,13 @@ Away from the events the circle is held within 0.0076 deg and 0.10 mm (160 s, me
 0.019 deg between the events, under the -100 N push).  It was 0.0123 deg with the
 stretch correction on the plain low-passed tensions: in some laps the filter's lag (up
 to 1.7 N on one cable, against the true tensions) read as 0.009 deg of yaw in the
-forward kinematics, and the stack held that pose.
+forward kinematics, and the stack held that pose.  The forward kinematics' yaw is the
+measurement's weak part (0.002-0.003 deg RMS against the true yaw, from sub-newton errors
+of the tensions the stretch correction uses), yet a better one is not simply better:
+handed the true orientation instead (a perfect orientation sensor), this stack held the
+circle only within 0.089 deg (4 s, measured), because the platform's swing on the elastic
+cables, which the drum-side encoders do not see, is then inside its feedback with the
+2.6 ms torque path.
 
 Why the orientation stays above 0.01 deg at the events (measured: 0.34 deg peak at the
 payload step, 0.15-0.31 deg at the push steps, 0.0116 deg RMS): the drums are in the
@@ -96,11 +102,14 @@ measurement less the plan's prediction while it acts, the drums' Coulomb frictio
 cancelled where the transient reverses them, steps declared 3 samples after their onset
 and re-planned on the estimate refined a sample later, the told force then following
 the observer's estimate within 200 ms: 0.0153 deg and 1.0 mm at most, the edges at
-0.0068-0.0153 deg, 0.0153-0.0220 deg over three runs whose torque weights differed by 1 %
-(a plan takes 0.07 s, not yet real time); the peaks come 25-83 ms after the edges, while
-open loop the robot stays within 0.002 deg of the plan's prediction over 48 ms (at 8.9 s,
--100 N; measured), so they are the loop's, not the model's; 0.0063 deg away from the
-edges.  With pushes that rise
+0.0062-0.0153 deg (five of six within 0.01 deg), 0.0153-0.0220 deg over three runs whose
+torque weights differed by 1 % (a plan takes 0.07 s, not yet real time), 0.0063 deg away
+from the edges.  What is left is the estimate's error: ``micarosi_disturbance_planned_true``
+replaces each declared step's force by the true step, at the same sample, and peaks at
+0.0104 deg, every edge 6-7 ms after it as the plans predict (0.0093 and 0.0085 deg with
+the plans' torque weight 2 or 1 per N m: within the criterion), where with the detector's
+estimates (the payload's 2.3 N off after its refit) the peaks over 0.01 deg come 30-40 ms
+after the edge, the stack's answer to a step it was not told.  With pushes that rise
 over 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts,
 with the plain low-passed stretch tensions and the plant's earlier handling of drum
 reversals).  The criterion is kept as the issue states it, so the scenario reports
@@ -314,12 +323,36 @@ def run_planned(
     (:data:`PLANNED_REFINE`; ``replans``).  ``event{i}_{start,end}_peak_after_ms`` say when
     after each edge its peak came.  Measured: 0.0153 deg and 1.0 mm at most (0.140 deg and
     1.5 mm observed without plans), the six edges at 0.0153, 0.0098 (payload on, off),
-    0.0144, 0.0068 (-100 N), 0.0149, 0.0068 deg (+100 N; observed: 0.140, 0.125, 0.055,
-    0.116, 0.104, 0.072), the peaks 32, 38, 25, 6, 83 and 7 ms after the edges, six plans
-    and six re-plans, each within 0.08 s, no false alarm, tensions 9.6-145 N, 0.0063 deg
-    away from the edges, 62-80 s here.  With the torque weight changed by 1 % either way,
-    0.0153 and 0.0220 deg at most (:mod:`controllers.transient_plan`)."""
+    0.0062, 0.0070 (-100 N), 0.0099, 0.0075 deg (+100 N; observed: 0.140, 0.125, 0.055,
+    0.116, 0.104, 0.072), the peaks 32, 38, 6, 7, 30 and 7 ms after the edges, six plans
+    and six re-plans, each within 0.07 s, no false alarm, tensions 9.6-145 N, 0.0063 deg
+    away from the edges, 55-80 s here.  With the torque weight changed by 1 % either way,
+    0.0153 and 0.0220 deg at most (:mod:`controllers.transient_plan`).  The peaks 30-40 ms
+    after an edge are the stack's answer to the estimate's error: with the true steps
+    (:func:`run_planned_true`) every edge peaks 6-7 ms after it, at 0.0104 deg at most."""
     return _run(robot, seed, out, drive, known=False, observed=True, planned=True)
+
+
+@register(
+    "micarosi_disturbance_planned_true",
+    "micarosi_disturbance_planned with each declared step's force replaced by the true step",
+    "micarosi",
+)
+def run_planned_true(
+    robot: RobotConfig, seed: int = 0, out: Path | None = None, drive: str | DriveSpec | None = None
+) -> ScenarioResult:
+    """:func:`run_planned` with the force of each step the detector declares replaced by
+    the true step (:meth:`~controllers.wrench_kalman.WrenchStepDetector.replace_step`; no
+    refit then), at the same sample: the bound of the planned transient with an exact
+    estimate 3 samples after the onset, as ``micarosi_disturbance_known`` is the stack's
+    with an ideal observer.  The same metrics.  Measured: 0.0104 deg and 1.0 mm at most,
+    the six edges at 0.0104, 0.0092 (payload on, off), 0.0062, 0.0067 (-100 N), 0.0061,
+    0.0063 deg (+100 N), each peak 6-7 ms after its edge, where the plans predict theirs
+    (the payload's 0.0102 deg), tensions 9.9-145 N, 43 s here; with the plans' torque
+    weight 2 or 1 per N m (:class:`~controllers.transient_plan.TransientWeights`, default
+    5) 0.0093 and 0.0085 deg, the whole run within the criterion (with the detector's
+    estimates, weights below 5 made the pushes worse)."""
+    return _run(robot, seed, out, drive, known=False, observed=True, planned=True, true_steps=True)
 
 
 #: The fewest samples after an onset at which ``micarosi_disturbance_planned`` declares a
@@ -389,10 +422,11 @@ def held_torque_rotation(
 def _run(
     robot: RobotConfig, seed: int, out: Path | None, drive: str | DriveSpec | None, known: bool,
     observed: bool = False, planned: bool = False, events: list[dict[str, Any]] | None = None,
-    duration: float = DURATION_S,
+    duration: float = DURATION_S, true_steps: bool = False,
 ) -> ScenarioResult:  # fmt: skip
     """The scenario's loop; ``events`` and ``duration`` (s) replace :data:`EVENTS` and
-    :data:`DURATION_S` (an excerpt, for the tests)."""
+    :data:`DURATION_S` (an excerpt, for the tests); ``true_steps`` replaces each declared
+    step's force by the true step (:func:`run_planned_true`)."""
     events = EVENTS if events is None else events
     sim_robot = robot.replace(effects={**robot.effects, **EFFECTS, "external_wrench": {"events": events}})
     dt = robot.sample_times.control
@@ -411,7 +445,8 @@ def _run(
     detector = None
     if observer is not None:
         planned_detector: dict[str, Any] = {
-            "shortest": PLANNED_SHORTEST, "refine": PLANNED_REFINE, "tracking": PLANNED_TRACKING
+            "shortest": PLANNED_SHORTEST, "refine": 0 if true_steps else PLANNED_REFINE,
+            "tracking": PLANNED_TRACKING,
         }  # fmt: skip
         detector = WrenchStepDetector(observer, **(planned_detector if planned else {"shortest": 2}))
     estimate = np.zeros((n if observed else 0, 6))
@@ -437,6 +472,9 @@ def _run(
                     if len(detector.steps) > declared:  # a new plan supersedes one still acting
                         superseded += bool(plans and plans[-1].active(k))
                         _, L, f = detector.steps[-1]
+                        if true_steps:  # the sample of cycle k - L was the last before the step
+                            f = (known_wrench(T[k], events) - known_wrench(T[k - L] - 0.5 * dt, events))[:3]
+                            tell = detector.replace_step(f)
                         told_before = told_ring[k - L]
                         pose = circle(T[k]).pose
                         plans.append(planner.plan(observer.plant, observer.torque, pose, f, L, k - L))
@@ -537,6 +575,7 @@ def _run(
         and metrics["max_tension_N"] <= robot.tension.max + 1e-6
     )
     variant = "_known" if known else "_planned" if planned else "_observed" if observed else ""
+    variant += "_true" if true_steps else ""
     name = "micarosi_disturbance" + variant
     figures: list[str] = []
     if out is not None:

@@ -85,17 +85,24 @@ def test_planned_transients_cut_what_an_observed_push_turns():
     this step), the true tensions inside the limits.  The pose the stack is handed (the
     measurement less the plan's prediction) stays as quiet: 0.0078 deg at most; handed the
     force told in the same cycle, whose stretch the stack's compensation takes in only a
-    cycle later (:meth:`TransientPlan.measurement`), it jumped to 0.072 deg (measured)."""
+    cycle later (:meth:`TransientPlan.measurement`), it jumped to 0.072 deg (measured).
+    With the declared force replaced by the true step (``micarosi_disturbance_planned_true``)
+    the peak comes 6 ms after the onset and is lower, 0.0071 deg; with the detector's
+    estimate (1.5 N off after the refit) it came 30 ms after, the stack's answer to the
+    estimate's error (measured)."""
     events = [{"start": 2.0, "end": 9.0, "wrench": [-100.0, 0, 0, 0, 0, 0]}]
     runs = {
-        name: _run(ROBOT, 0, None, None, known=False, observed=True, planned=name == "planned",
-                   events=events, duration=2.6).metrics
-        for name in ("observed", "planned")
+        name: _run(ROBOT, 0, None, None, known=False, observed=True, planned=name != "observed",
+                   events=events, duration=2.6, true_steps=name == "true").metrics
+        for name in ("observed", "planned", "true")
     }  # fmt: skip
-    planned, observed = runs["planned"], runs["observed"]
+    planned, observed, true = runs["planned"], runs["observed"], runs["true"]
     assert planned["plans"] == 1 and planned["plans_not_solved"] == 0 and planned["replans"] == 1
     assert planned["declared_steps"] == 1 and planned["false_alarms"] == 0
     assert planned["detected_after_ms"] == 3
     assert planned["event0_start_orient_deg"] < 0.2 * observed["event0_start_orient_deg"]
     assert planned["max_orient_error_fk_deg"] < 0.02
     assert ROBOT.tension.min <= planned["min_tension_N"] and planned["max_tension_N"] <= ROBOT.tension.max
+    assert true["plans"] == 1 and true["replans"] == 0 and true["declared_steps"] == 1
+    assert true["event0_start_peak_after_ms"] <= 10.0
+    assert true["event0_start_orient_deg"] < min(0.008, planned["event0_start_orient_deg"])
