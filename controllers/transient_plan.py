@@ -120,7 +120,8 @@ declaration: 0.0126, 0.0171 and 0.0167 deg over three whole runs, ``W_u`` 5, 4.9
 5.05; three samples: 0.0158 deg;
 :class:`~controllers.wrench_kalman.WrenchStepDetector`), nor did fitting on the
 signature of this module's linearisation, which differs from the observer filter's by
-0.4--2 % over 4 samples (measured).  Open loop (the stack's commands of a run without
+0.4--2 % over 4 samples (measured); the error is the encoders' quantisation
+(:class:`~controllers.wrench_kalman.WrenchStepDetector`).  Open loop (the stack's commands of a run without
 the step replayed, plus the static answer and the plan), at 8.9 s on the circle under
 the -100 N push, the robot stays within 0.0016 deg of the prediction after 24 ms and
 0.0018 deg after 48 ms, with the replayed static answer following the pose along the
