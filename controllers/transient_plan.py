@@ -107,30 +107,29 @@ measured).  At this scale the loop answers sub-percent changes of the torques by
 as the criterion, so variants are judged over several runs.
 
 What is left is the estimate's error.  With each declared step's force replaced by the
-true step at the same sample (``micarosi_disturbance_planned_true``) the peak is
-0.0104 deg, every edge's 6--7 ms after it, where the plans predict theirs (the
-payload's predicted 0.0102 deg), and with ``W_u`` = 2 or 1 per N m 0.0093 and 0.0085
-deg: the whole run within the criterion (measured).  With the detector's estimates the
-peaks that pass 0.01 deg come 25--83 ms after the edge instead: the stack's answer to
-the estimate's error, a step it was not told, which the thesis's stack lets through at
-about 0.007 deg per N if it scales as the untold 50 N payload's 0.34 deg does (the
-payload's estimate was 2.3 N off after its refit, its peak 0.0153 deg at 32 ms).
-Refits at more samples did not help (at each of the first two samples after the
-declaration: 0.0126, 0.0171 and 0.0167 deg over three whole runs, ``W_u`` 5, 4.95 and
-5.05; three samples: 0.0158 deg;
-:class:`~controllers.wrench_kalman.WrenchStepDetector`), nor did fitting on the
-signature of this module's linearisation, which differs from the observer filter's by
-0.4--2 % over 4 samples (measured); the error is the encoders' quantisation
-(:class:`~controllers.wrench_kalman.WrenchStepDetector`).  Open loop (the stack's commands of a run without
-the step replayed, plus the static answer and the plan), at 8.9 s on the circle under
-the -100 N push, the robot stays within 0.0016 deg of the prediction after 24 ms and
-0.0018 deg after 48 ms, with the replayed static answer following the pose along the
-circle as the stack's does (held at the declaring pose's ``S f`` instead, it yawed
-away by 0.013 deg after 48 ms, linear in the step: the constant answer's error along
-the circle).  The estimate's error counts most where it is largest: declared 2 samples
-after the onset the -100 N push read 17 N along y, and the plan that followed it
-turned the platform by 0.17 deg (measured with the plant's earlier handling of drum
-reversals, :func:`cdpr.plant._reversed_speed`).
+true step at the same sample (``micarosi_disturbance_planned_true``) the peak is 0.0104
+deg, every edge's 6--7 ms after it, where the plans predict theirs (the payload's
+predicted 0.0102 deg), and with ``W_u`` = 2 or 1 per N m 0.0093 and 0.0085 deg: the
+whole run within the criterion (measured).  With the detector's estimates the peaks that
+pass 0.01 deg come 25--83 ms after the edge instead: the stack's answer to the
+estimate's error, a step it was not told, which the thesis's stack lets through at about
+0.007 deg per N if it scales as the untold 50 N payload's 0.34 deg does (the payload's
+estimate was 2.3 N off after its refit, its peak 0.0153 deg at 32 ms).  Refits at more
+samples did not help (at each of the first two samples after the declaration: 0.0126,
+0.0171 and 0.0167 deg over three whole runs, ``W_u`` 5, 4.95 and 5.05; three samples:
+0.0158 deg; :class:`~controllers.wrench_kalman.WrenchStepDetector`), nor did fitting on
+the signature of this module's linearisation, which differs from the observer filter's
+by 0.4--2 % over 4 samples (measured); the error is the encoders' quantisation
+(:class:`~controllers.wrench_kalman.WrenchStepDetector`).  Open loop (the stack's
+commands of a run without the step replayed, plus the static answer and the plan), at
+8.9 s on the circle under the -100 N push, the robot stays within 0.0016 deg of the
+prediction after 24 ms and 0.0018 deg after 48 ms, with the replayed static answer
+following the pose along the circle as the stack's does (held at the declaring pose's
+``S f`` instead, it yawed away by 0.013 deg after 48 ms, linear in the step: the
+constant answer's error along the circle).  The estimate's error counts most where it is
+largest: declared 2 samples after the onset the -100 N push read 17 N along y, and the
+plan that followed it turned the platform by 0.17 deg (measured with the plant's earlier
+handling of drum reversals, :func:`cdpr.plant._reversed_speed`).
 
 A plan takes 0.074 s here, median (p99 0.097 s; ``benchmarks/transient_plan.py``): the
 linearisation, 84 periods of the model, 0.040 s of it; the QP (320 variables, up to 824
