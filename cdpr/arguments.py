@@ -1,7 +1,8 @@
 """Argument checks for the public, checked entry points, and the compiled checks the
 real-time fast paths use (:func:`all_within`, :func:`all_finite`).
 
-A bad argument raises :class:`ValueError` naming it and saying what is wrong.
+A bad argument raises :class:`ValueError` naming it and saying what is wrong; bad
+command-line input :class:`UsageError`, one.
 """
 
 from __future__ import annotations
@@ -14,7 +15,18 @@ import numpy as np
 
 from cdpr.types import FloatArray
 
-__all__ = ["all_finite", "all_within", "check_vector"]
+__all__ = ["EXIT_FAILED", "EXIT_USAGE", "UsageError", "all_finite", "all_within", "check_vector"]
+
+#: Exit codes of the command lines (``cdpr``, ``cdpr-console``): a run that failed its
+#: criterion or did not converge, and bad input (nothing ran)
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+
+
+class UsageError(ValueError):
+    """Bad command-line input; the message says which argument and why.  Defined here, below
+    every command line, so that one class is raised and caught however the command is
+    started (``cdpr``, ``python -m server.cli``) and by whichever layer finds the fault."""
 
 
 def check_vector(name: str, value: Any, n: int) -> FloatArray:

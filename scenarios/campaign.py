@@ -81,6 +81,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from cdpr.arguments import EXIT_FAILED, UsageError
 from cdpr.config import RobotConfig, load_robot, robot_from_dict
 from scenarios.parameters import (
     ROBOT_PREFIX,
@@ -1144,7 +1145,6 @@ def cmd_sweep(args: argparse.Namespace, con: Console) -> int:
     from rich.console import Console as RichConsole
 
     from scenarios.runner import get
-    from server.cli import EXIT_FAILED, UsageError
 
     try:
         if args.list_parameters:

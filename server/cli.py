@@ -37,17 +37,11 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from cdpr.arguments import EXIT_FAILED, EXIT_USAGE, UsageError
 from cdpr.config import RobotConfig, RobotConfigError, load_robot, preset_names
 from cdpr.kinematics import ForwardKinematics, cable_lengths, jacobian
 
-EXIT_FAILED = 1
-EXIT_USAGE = 2
-
 _VALUE_OPTIONS = ("--pose", "--lengths", "--x0", "--wrench", "--orientation", "--orientation-range")
-
-
-class UsageError(ValueError):
-    """Bad command-line input; the message says which argument and why."""
 
 
 def _floats(text: str, name: str, count: int | None = None) -> list[float]:

@@ -30,6 +30,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from cdpr.arguments import UsageError
+
 __all__ = ["add_parser", "run_service", "bind", "rest_in_thread", "start_console"]
 
 
@@ -152,7 +154,6 @@ def run_service(args: argparse.Namespace, out: Any = None) -> int:
     try:  # first, before anything is built: a second service on the same port is refused
         sock = bind(args.host, args.port)
     except OSError as e:
-        from server.cli import UsageError
 
         busy = e.errno == errno.EADDRINUSE
         why = "is in use (another `cdpr serve`?)" if busy else f"cannot be bound: {e.strerror}"
