@@ -516,12 +516,17 @@ class WrenchStepDetector:
         m = obs.plant.params.m
         back = [nu + S[(L + i) * m : (L + i + 1) * m] @ f for i, (nu, f) in enumerate(after)]
         whole = S_pinv @ np.concatenate([*self._onset, *back])
-        obs.jump(whole - self._taken, L + n)
-        self._level = self._level + (whole - self._taken)
-        self._taken = whole
+        self._take(whole, L + n)
         self.refined.append((self._cycle, L + n, whole))
         if n >= self.refine:
             self._after = None
+
+    def _take(self, force: FloatArray, samples: int) -> None:
+        """The last step is now ``force`` (3,) N, ``samples`` after its onset: the observer
+        and the told force take the difference from what was taken in."""
+        self.observer.jump(force - self._taken, samples)
+        self._level = self._level + (force - self._taken)
+        self._taken = force
 
     def __call__(self) -> FloatArray:
         """The wrench (6,) to tell the controller this cycle (force only, moments zero)."""
@@ -573,8 +578,6 @@ class WrenchStepDetector:
         if f.shape != (3,) or not np.all(np.isfinite(f)):
             raise ValueError(f"force must be a finite (3,) force (N), got {force!r}")
         cycle, L, _ = self.steps[-1]
-        self.observer.jump(f - self._taken, L + self._cycle - 1 - cycle)  # samples since the onset
-        self._level = self._level + (f - self._taken)
-        self._taken = f.copy()
+        self._take(f.copy(), L + self._cycle - 1 - cycle)  # samples since the onset
         self._after = None
         return np.concatenate([self._level, np.zeros(3)])
