@@ -86,8 +86,8 @@ class WrenchKalmanNoise:
     motor_torque : unmodelled motor torque (N m) per period (friction the model lacks)
     platform_wrench : unmodelled wrench on the platform per period (N and N m alike)
     encoder : encoder noise (rad); ``None``: the quantisation of ``counts_per_rev``
-    counts_per_rev : encoder resolution: the quantisation when ``encoder`` is ``None``, and
-        the count in which :class:`WrenchStepDetector` states its floor
+    counts_per_rev : encoder resolution (counts per motor revolution): the quantisation
+        when ``encoder`` is ``None``
     """
 
     wrench_force: float = 5.0
@@ -407,6 +407,11 @@ def scheduled_observer(
     return ModelWrenchObserver(filters, P, model, dead_time, lag)
 
 
+#: :class:`WrenchStepDetector`'s default noise floor (rad of motor angle per encoder):
+#: 5 counts of a 2^20 encoder, 2.5 times the quiet innovations on the MiCaRoSi's circle.
+DETECTOR_FLOOR = 5.0 * 2.0 * math.pi / 2**20
+
+
 class WrenchStepDetector:
     """What of the observer's estimate a controller is told: the force, in steps found by a
     generalised-likelihood-ratio test (Willsky & Jones, IEEE Trans. Autom. Control 21
@@ -416,8 +421,7 @@ class WrenchStepDetector:
     1 .. ``longest`` samples ago it fits the force step whose signature
     (:meth:`ModelWrenchObserver.signature`) best explains the last ``L`` innovations,
     ``f = argmin sum |nu_i - S_i f|^2``, and the energy it explains, ``(|nu|^2 - |nu -
-    S f|^2) / (m sigma^2)`` (``sigma = floor`` encoder counts of the filters'
-    ``noise.counts_per_rev``).  The onset that explains most wins; a step is declared when
+    S f|^2) / (m floor^2)``.  The onset that explains most wins; a step is declared when
     that onset is at least ``shortest`` samples back,
     its force exceeds ``on`` (N) and its energy ``statistic``.  Then the observer takes it
     in (:meth:`ModelWrenchObserver.jump`), the told force jumps by it, and no step is
@@ -435,8 +439,13 @@ class WrenchStepDetector:
     at 0.005 the -100 N push at 2 s, declared 2-3 samples after its onset, turned the
     platform by 0.132 deg against 0.118 at 0.05 (measured), so the default stays 0.05 and
     ``micarosi_disturbance_planned``, whose re-plans refine each step, follows at 0.005.
-    ``floor`` (5 counts) is a margin over the quiet innovations' ~2 counts per encoder (5.4
-    counts over the eight, measured).
+    ``floor`` (:data:`DETECTOR_FLOOR`, rad of motor angle) is a margin over the quiet
+    innovations, 1.2e-5 rad per encoder on the MiCaRoSi's circle (5.4 counts of a 2^20
+    encoder over the eight, measured).  Those are the model's mismatch, not the
+    quantisation (1.7e-6 rad at 2^20 counts per revolution), so the floor is an angle and
+    not a number of counts: stated as 5 counts it grew 16-fold at the motors' 18 bit
+    (:data:`scenarios.micarosi_disturbance.MOTOR_COUNTS_PER_REV`) and the detector missed
+    the payload and the -100 N push (``micarosi_disturbance_planned``: 0.32 deg; measured).
     With ``refine`` > 0 each declared step is fitted again at each of the ``refine`` samples
     after its declaration, on the innovations it was declared on and those since (each with
     the signature of the force the observer had taken in when it came added back: the jumps
@@ -457,14 +466,15 @@ class WrenchStepDetector:
     """
 
     def __init__(
-        self, observer: ModelWrenchObserver, on: float = 25.0, statistic: float = 4.0, floor: float = 5.0,
+        self, observer: ModelWrenchObserver, on: float = 25.0, statistic: float = 4.0,
+        floor: float = DETECTOR_FLOOR,
         shortest: int = 2, longest: int = 4, refractory: int = 100, tracking: float = 0.05,
         deadband: float = 15.0, refine: int = 0,
     ) -> None:  # fmt: skip
         if not (math.isfinite(on) and on > 0 and math.isfinite(statistic) and statistic > 0):
             raise ValueError(f"on (N) and statistic must be finite and > 0, got {on}, {statistic}")
         if not (math.isfinite(floor) and floor > 0):
-            raise ValueError(f"floor must be a finite number of encoder counts > 0, got {floor}")
+            raise ValueError(f"floor must be a finite motor angle > 0 (rad), got {floor}")
         if not 1 <= shortest <= longest:
             raise ValueError(f"need 1 <= shortest <= longest samples, got {shortest}, {longest}")
         if refractory < 0 or not (0 <= tracking <= 1):
@@ -479,8 +489,7 @@ class WrenchStepDetector:
             # a re-estimate is due before the next declaration can be made
             raise ValueError(f"refine must be >= 0 and below the refractory ({refractory}), got {refine}")
         self.refine = refine
-        count = 2.0 * math.pi / observer.filters[0].noise.counts_per_rev  # rad per encoder count
-        self._scale = observer.plant.params.m * (floor * count) ** 2
+        self._scale = observer.plant.params.m * floor**2
         self._history: list[FloatArray] = []
         self._level = np.zeros(3)
         self._cycle = 0

@@ -113,7 +113,14 @@ after the edge, the stack's answer to a step it was not told.  With pushes that 
 over 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts,
 with the plain low-passed stretch tensions and the plant's earlier handling of drum
 reversals).  The criterion is kept as the issue states it, so the scenario reports
-``passed: false`` on orientation."""
+``passed: false`` on orientation.
+
+The encoders simulated here resolve 2^20 counts per revolution; the MiCaRoSi's motors
+(AM8033-0E21, OCT feedback) resolve 18 bit (:data:`MOTOR_COUNTS_PER_REV`).  Away from the
+steps this does not matter (0.0065 deg against 0.0063), but the step estimates are what
+the planned loop lacks, and with the motors' resolution ``micarosi_disturbance_planned_18bit``
+peaks at 0.046 deg, where this scenario's figures, and those of the studies built on it,
+were measured at 2^20."""
 
 from __future__ import annotations
 
@@ -155,9 +162,18 @@ EFFECTS = {
     # AM8033's no-load friction; stiction 30 % above Coulomb (NOTES.md, Armstrong et al.)
     "friction": {"viscous": 2e-5, "coulomb": 0.01, "static": 0.013, "stribeck_velocity": 0.5},
     "actuation": {"dead_time": 0.006, "lag": LAG, "torque_dead_time": TORQUE_DEAD_TIME, "torque_lag": LAG},
+    # 4 times finer than the motors' own feedback (MOTOR_COUNTS_PER_REV):
+    # micarosi_disturbance_planned_18bit runs with that
     "encoder": {"counts_per_rev": 2**20},
     "external_wrench": {"events": EVENTS},
 }
+
+#: The resolution of the MiCaRoSi's motor encoders (counts per revolution): the AM8033-0E21's
+#: feedback digit 2 is Beckhoff's OCT multi-turn encoder, 18 bit per revolution (Beckhoff
+#: AM8000 type key and feedback table).  :data:`EFFECTS` simulates 2^20, four times finer:
+#: this scenario's figures and those of the studies built on it were measured with that;
+#: ``micarosi_disturbance_planned_18bit`` runs the planned loop with the motors' own.
+MOTOR_COUNTS_PER_REV = 2**18
 
 
 #: What the controller is told of the drivetrains' friction (robot file ``effects.friction``,
@@ -355,6 +371,30 @@ def run_planned_true(
     return _run(robot, seed, out, drive, known=False, observed=True, planned=True, true_steps=True)
 
 
+@register(
+    "micarosi_disturbance_planned_18bit",
+    "micarosi_disturbance_planned with the motors' own encoder resolution, 18 bit (the others simulate 20)",
+    "micarosi",
+)
+def run_planned_18bit(
+    robot: RobotConfig, seed: int = 0, out: Path | None = None, drive: str | DriveSpec | None = None
+) -> ScenarioResult:
+    """:func:`run_planned` with the simulated encoders, and the observer's quantisation
+    noise, at :data:`MOTOR_COUNTS_PER_REV` (18 bit, the AM8033-0E21's feedback) instead of
+    :data:`EFFECTS`'s 2^20.  The same metrics.  Measured: 0.0464 deg and 1.0 mm at most
+    (2^20: 0.0153 deg), the six edges at 0.0114, 0.0195 (payload on, off), 0.0464, 0.0148
+    (-100 N), 0.0086, 0.0159 deg (+100 N), the six steps declared 2-3 ms after their onset
+    with no false alarm, tensions 9.1-144 N, 0.0065 deg away from the edges, 55 s here.
+    Each quantum is four times the angle, and the detector's estimates err the more
+    (:class:`~controllers.wrench_kalman.WrenchStepDetector`: 0.4 N per axis of quantisation
+    at 2^20).  With the true steps at 18 bit (``_run(..., true_steps=True,
+    counts_per_rev=2**18)``) 0.0174 deg, the payload's end declared only 4 samples after
+    it and planned a sample later (0.0104 deg at 2^20)."""
+    return _run(
+        robot, seed, out, drive, known=False, observed=True, planned=True, counts_per_rev=MOTOR_COUNTS_PER_REV
+    )
+
+
 #: The fewest samples after an onset at which ``micarosi_disturbance_planned`` declares a
 #: step.  A plan follows the declared force, errors included, so it pays to wait: declared
 #: at 2 samples the -100 N push read (-104.7, -17.0, -3.0) N and the plan turned the platform
@@ -390,15 +430,17 @@ OBSERVER_NOISE = WrenchKalmanNoise(motor_torque=3e-3)
 OBSERVER_FROM_S = 1.0
 
 
-def circle_observer(robot: RobotConfig, stack: Stack) -> ModelWrenchObserver:
+def circle_observer(
+    robot: RobotConfig, stack: Stack, noise: WrenchKalmanNoise = OBSERVER_NOISE
+) -> ModelWrenchObserver:
     """The wrench observer of ``micarosi_disturbance_observed`` for the controller of
     ``robot`` (:func:`controller_robot`): gains at :data:`OBSERVER_POSES` poses of the circle
-    under ``stack``'s holding tensions, the model homed with the encoders at the circle's
-    start under ``stack.home_tensions`` (:meth:`Stack.reset`)."""
+    under ``stack``'s holding tensions and ``noise``, the model homed with the encoders at
+    the circle's start under ``stack.home_tensions`` (:meth:`Stack.reset`)."""
     period = 2.0 * math.pi / OMEGA
     poses = [circle(j * period / OBSERVER_POSES).pose for j in range(OBSERVER_POSES)]
     tensions = [stack.home_tensions] + [stack.hold_tensions(p) for p in poses[1:]]
-    return scheduled_observer(controller_robot(robot), poses, tensions, 0, *TORQUE_PATH, OBSERVER_NOISE)
+    return scheduled_observer(controller_robot(robot), poses, tensions, 0, *TORQUE_PATH, noise)
 
 
 def held_torque_rotation(
@@ -422,13 +464,19 @@ def held_torque_rotation(
 def _run(
     robot: RobotConfig, seed: int, out: Path | None, drive: str | DriveSpec | None, known: bool,
     observed: bool = False, planned: bool = False, events: list[dict[str, Any]] | None = None,
-    duration: float = DURATION_S, true_steps: bool = False,
+    duration: float = DURATION_S, true_steps: bool = False, counts_per_rev: int | None = None,
 ) -> ScenarioResult:  # fmt: skip
     """The scenario's loop; ``events`` and ``duration`` (s) replace :data:`EVENTS` and
     :data:`DURATION_S` (an excerpt, for the tests); ``true_steps`` replaces each declared
-    step's force by the true step (:func:`run_planned_true`)."""
+    step's force by the true step (:func:`run_planned_true`); ``counts_per_rev`` replaces
+    the simulated encoders' resolution of :data:`EFFECTS`, in the observer's noise too."""
     events = EVENTS if events is None else events
-    sim_robot = robot.replace(effects={**robot.effects, **EFFECTS, "external_wrench": {"events": events}})
+    effects = {**robot.effects, **EFFECTS, "external_wrench": {"events": events}}
+    noise = OBSERVER_NOISE
+    if counts_per_rev is not None:
+        effects["encoder"] = {"counts_per_rev": counts_per_rev}
+        noise = replace(noise, counts_per_rev=counts_per_rev)
+    sim_robot = robot.replace(effects=effects)
     dt = robot.sample_times.control
     start = circle(0.0)
     # the controller knows the nominal robot file and the identified friction levels only
@@ -441,7 +489,7 @@ def _run(
     true_pose, fk_pose = np.empty((n, 6)), np.empty((n, 6))
     fmin, fmax = np.full(n, np.inf), np.full(n, -np.inf)
     statuses: set[str] = set()
-    observer = circle_observer(robot, stack) if observed else None
+    observer = circle_observer(robot, stack, noise) if observed else None
     detector = None
     if observer is not None:
         planned_detector: dict[str, Any] = {
@@ -472,8 +520,8 @@ def _run(
                     if len(detector.steps) > declared:  # a new plan supersedes one still acting
                         superseded += bool(plans and plans[-1].active(k))
                         _, L, f = detector.steps[-1]
-                        if true_steps:  # the sample of cycle k - L was the last before the step
-                            f = (known_wrench(T[k], events) - known_wrench(T[k - L] - 0.5 * dt, events))[:3]
+                        if true_steps:
+                            L, f = _true_step(T, k, events, L, detector.longest)
                             tell = detector.replace_step(f)
                         told_before = told_ring[k - L]
                         pose = circle(T[k]).pose
@@ -576,6 +624,7 @@ def _run(
     )
     variant = "_known" if known else "_planned" if planned else "_observed" if observed else ""
     variant += "_true" if true_steps else ""
+    variant += f"_{round(math.log2(counts_per_rev))}bit" if counts_per_rev is not None else ""
     name = "micarosi_disturbance" + variant
     figures: list[str] = []
     if out is not None:
@@ -585,6 +634,24 @@ def _run(
         passed=passed,
         notes="passes within 0.01 m and 0.01 deg (true pose) after 5 s with true tensions inside the limits",
     )  # fmt: skip
+
+
+def _true_step(
+    T: np.ndarray, k: int, events: list[dict[str, Any]], declared: int, longest: int
+) -> tuple[int, FloatArray]:
+    """The true onset (samples) and force step (3,) N for a step declared at cycle ``k``
+    ``declared`` samples after the onset it found: the latest edge of ``events`` at most
+    ``longest`` samples back, the sample of cycle ``k - L`` the last before it (a wrench
+    starting at ``T[j]`` first shows in the sample of cycle ``j + 1``).  The detector's own
+    onset can be a sample short; the true step counted from it would then be zero.  No
+    edge that recent (a false alarm): the declared onset and no step."""
+    dt = float(T[1] - T[0])
+    edges = [edge for e in events for edge in (e["start"], e["end"]) if edge <= T[k] + 1e-9]
+    if edges:
+        j = int(round(max(edges) / dt))
+        if 0 < k - j <= longest:
+            return k - j, (known_wrench(T[k], events) - known_wrench(T[j] - 0.5 * dt, events))[:3]
+    return declared, np.zeros(3)
 
 
 def _observer_metrics(

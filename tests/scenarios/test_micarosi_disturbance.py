@@ -11,9 +11,11 @@ from controllers.wrench_kalman import WrenchStepDetector
 from drivers.factory import simulated_plant
 from scenarios.micarosi_disturbance import (
     EVENTS,
+    MOTOR_COUNTS_PER_REV,
     OBSERVER_FROM_S,
     _angle_deg,
     _run,
+    _true_step,
     circle,
     circle_loop,
     circle_observer,
@@ -106,3 +108,38 @@ def test_planned_transients_cut_what_an_observed_push_turns():
     assert true["plans"] == 1 and true["replans"] == 0 and true["declared_steps"] == 1
     assert true["event0_start_peak_after_ms"] <= 10.0
     assert true["event0_start_orient_deg"] < min(0.008, planned["event0_start_orient_deg"])
+
+
+def test_the_planned_loop_finds_a_push_in_the_motors_own_18_bit_encoders():
+    """The planned excerpt with the encoders (and the observer's quantisation) at the
+    motors' 18 bit instead of 2^20: the detector's floor is an angle (the model's
+    mismatch), not a count, so the push is still declared once, within 3 samples, planned
+    and re-planned, and the platform turns by 0.028 deg (measured; 0.0087 at 2^20: each
+    quantum is four times the angle).  With the floor as 5 counts of the encoder, as it
+    was, nothing was declared and the push turned it by 0.225 deg (measured)."""
+    events = [{"start": 2.0, "end": 9.0, "wrench": [-100.0, 0, 0, 0, 0, 0]}]
+    m = _run(ROBOT, 0, None, None, known=False, observed=True, planned=True, events=events, duration=2.6,
+             counts_per_rev=MOTOR_COUNTS_PER_REV).metrics  # fmt: skip
+    assert m["declared_steps"] == 1 and m["false_alarms"] == 0 and m["detected_after_ms"] <= 3
+    assert m["plans"] == 1 and m["plans_not_solved"] == 0 and m["replans"] == 1
+    assert m["event0_start_orient_deg"] < 0.05
+    assert ROBOT.tension.min <= m["min_tension_N"] and m["max_tension_N"] <= ROBOT.tension.max
+
+
+def test_the_true_step_is_counted_from_the_true_onset():
+    """``micarosi_disturbance_planned_true``'s replacement force: declared a sample short of
+    the onset (2 where the sample of cycle 2000 was the last before the push at 2 s), the
+    true step is still the whole push, from its true onset; the payload's end, 4 samples
+    back, reads +50 N; a declaration with no edge within the detector's window is no step."""
+    T = np.arange(70000) * 1e-3
+    push = [{"start": 2.0, "end": 9.0, "wrench": [-100.0, 0, 0, 0, 0, 0]}]
+    for declared in (2, 3, 4):
+        L, f = _true_step(T, 2003, push, declared, 4)
+        assert L == 3
+        np.testing.assert_allclose(f, [-100.0, 0, 0])
+    L, f = _true_step(T, 61004, EVENTS, 3, 4)
+    assert L == 4
+    np.testing.assert_allclose(f, [0, 0, 50.0])
+    L, f = _true_step(T, 30000, EVENTS, 3, 4)
+    assert L == 3
+    np.testing.assert_array_equal(f, np.zeros(3))
