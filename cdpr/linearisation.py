@@ -112,7 +112,7 @@ def linearise_period(
     present state; ``internal_step`` (s) is the integration step (default ``plant.dt``).
 
     ``plant`` is not changed: every difference runs on a copy.  Costs ``2 (n + m + 6)``
-    periods of the plant (84 for the MiCaRoSi, about 0.1 s here).  Raises ``ValueError`` for
+    periods of the plant (84 for the MiCaRoSi, about 0.035 s here).  Raises ``ValueError`` for
     finite-element cables (no minimal coordinates) or a malformed ``torque``.
     """
     m = plant.params.m

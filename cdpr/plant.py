@@ -111,6 +111,7 @@ Noise with a covariance is drawn as in thesis §2.3.2: ``xi = T sqrt(Lambda) r``
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
@@ -2102,6 +2103,22 @@ class Plant:
         self.t = 0.0
         self.tensions0 = f0
         self.pose0 = pose0
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> Plant:
+        """A copy that runs on independently (state, buffers, random generator), sharing the
+        immutable robot description and parameters (a frozen pydantic model and a frozen
+        dataclass, replaced and never changed in place).  Copying the robot file's pydantic
+        models took more than half of :func:`cdpr.linearisation.linearise_period`'s time,
+        which copies the plant for each of its 84 periods: on the MiCaRoSi's observer model
+        a copy took 327 us and 71 us sharing them, the linearisation 78 ms and 37 ms
+        (median of 8, both in one process; the same matrices to the bit; measured)."""
+        memo[id(self.robot)] = self.robot
+        memo[id(self.params)] = self.params
+        new = object.__new__(type(self))
+        memo[id(self)] = new
+        for name, value in self.__dict__.items():
+            setattr(new, name, copy.deepcopy(value, memo))
+        return new
 
     # -- configuration ----------------------------------------------------------------
     def _choose_dt(self, pose: FloatArray, f0: FloatArray) -> float:

@@ -131,15 +131,25 @@ largest: declared 2 samples after the onset the -100 N push read 17 N along y, a
 plan that followed it turned the platform by 0.17 deg (measured with the plant's earlier
 handling of drum reversals, :func:`cdpr.plant._reversed_speed`).
 
-A plan takes 0.074 s here, median (p99 0.097 s; ``benchmarks/transient_plan.py``): the
-linearisation, 84 periods of the model, 0.040 s of it; the QP (320 variables, up to 824
-tension rows) takes DAQP about 25 ms.  OSQP, which planned before, took 0.6 s on the same
+A plan takes 0.050 s here, median (p99 0.055 s; ``benchmarks/transient_plan.py``; 0.074 s
+before the plant's copies shared its frozen description, :meth:`cdpr.plant.Plant.__deepcopy__`):
+the linearisation, 84 periods of the model, 0.018 s of it; the QP (320 variables, up to 824
+tension rows) takes DAQP 13--25 ms, nearly all of it the setup (factoring the programme;
+the active-set iterations, 18--20, take about 1 ms).  Solving on a growing set of the
+violated tension rows instead (3 passes, 23 rows) reached the same optimum in the same
+13 ms (measured).  OSQP, which planned before, took 0.6 s on the same
 programme, 925 iterations to its 1e-4 tolerances, and stopped at a cost 0.008 % above
 DAQP's optimum with bounds violated by 4e-4 (DAQP: 5e-14; measured): an operator-
 splitting method factors this dense problem as a sparse one, and its cost is flat along
 some torque directions.  A re-plan, which reuses the linearisation, takes 0.032 s.
-It is not yet a real-time computation: in simulation the loop waits for it; on a robot
-the linearisation would run in the background along the trajectory.
+It is not yet a real-time computation: in simulation the loop waits for it.  Nor can
+the linearisation simply be made ahead, in the background along the trajectory: the
+observer's model linearised 5 periods before the declaration (before the onset, without
+the step) gave the same run (0.0152 against 0.0153 deg), but 20 periods before 0.026
+and 100 periods before 0.035 deg, the peaks then 70--100 ms after the edges (whole runs
+of ``micarosi_disturbance_planned``, the tensions and speeds at the onset taken from the
+model at the declaration as here; measured).  A real-time plan therefore needs the
+linearisation within about 5 ms of the step, some ten times faster than this one.
 """
 
 from __future__ import annotations

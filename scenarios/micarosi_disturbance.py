@@ -103,7 +103,7 @@ cancelled where the transient reverses them, steps declared 3 samples after thei
 and re-planned on the estimate refined a sample later, the told force then following
 the observer's estimate within 200 ms: 0.0153 deg and 1.0 mm at most, the edges at
 0.0062-0.0153 deg (five of six within 0.01 deg), 0.0153-0.0220 deg over three runs whose
-torque weights differed by 1 % (a plan takes 0.07 s, not yet real time), 0.0063 deg away
+torque weights differed by 1 % (a plan takes 0.05 s, not yet real time), 0.0063 deg away
 from the edges.  What is left is the estimate's error: ``micarosi_disturbance_planned_true``
 replaces each declared step's force by the true step, at the same sample, and peaks at
 0.0104 deg, every edge 6-7 ms after it as the plans predict (0.0093 and 0.0085 deg with
@@ -341,7 +341,7 @@ def run_planned(
     1.5 mm observed without plans), the six edges at 0.0153, 0.0098 (payload on, off),
     0.0062, 0.0070 (-100 N), 0.0099, 0.0075 deg (+100 N; observed: 0.140, 0.125, 0.055,
     0.116, 0.104, 0.072), the peaks 32, 38, 6, 7, 30 and 7 ms after the edges, six plans
-    and six re-plans, each within 0.07 s, no false alarm, tensions 9.6-145 N, 0.0063 deg
+    and six re-plans, each within 0.06 s, no false alarm, tensions 9.6-145 N, 0.0063 deg
     away from the edges, 55-80 s here.  With the torque weight changed by 1 % either way,
     0.0153 and 0.0220 deg at most (:mod:`controllers.transient_plan`).  The peaks 30-40 ms
     after an edge are the stack's answer to the estimate's error: with the true steps

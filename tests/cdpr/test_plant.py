@@ -996,3 +996,35 @@ def test_external_wrench_rises_along_a_cosine_ramp(robot: RobotConfig) -> None:
         np.testing.assert_allclose(s.acceleration, ref, rtol=0, atol=1e-9 * max(1.0, np.abs(ref).max()))
     with pytest.raises(ValueError, match="rise"):
         Plant(with_effects(robot, external_wrench={"events": [{**ev["events"][0], "rise": 0.05}]}))
+
+
+def test_a_deep_copy_runs_on_alone_and_shares_only_the_frozen_description(robot: RobotConfig) -> None:
+    """``copy.deepcopy`` of a plant with elastic cables, friction, noisy encoders and a
+    wrench step: the copy shares the robot file and the parameters (frozen) and nothing
+    that moves; stepped, it leaves the original where it was, and stepped alike both
+    reach the same state and the same noisy samples (the random generator is copied)."""
+    import copy
+
+    step = {"start": 0.002, "end": 1.0, "wrench": [5.0, 0, -20.0, 0, 0, 0]}
+    effects = {
+        "cable_elasticity": {}, "friction": FRICTION, "encoder": {"counts_per_rev": 2**18, "noise_std": 1e-5},
+        "external_wrench": {"events": [step]},
+    }  # fmt: skip
+    plant = Plant(with_effects(robot, **effects), seed=3)
+    tau = plant.hold_torques
+    plant.step(tau, duration=0.003)
+    twin = copy.deepcopy(plant)
+    assert twin.robot is plant.robot and twin.params is plant.params
+    assert twin.rng is not plant.rng and twin._y is not plant._y
+    before = plant.state
+    twin.step(tau + 0.05, duration=0.01)
+    after = plant.state
+    np.testing.assert_array_equal(after.pose, before.pose)
+    np.testing.assert_array_equal(after.tension, before.tension)
+    assert twin.state.t > plant.state.t
+    again = copy.deepcopy(plant)
+    for p in (plant, again):
+        p.step(tau + 0.05, duration=0.01)
+    np.testing.assert_array_equal(plant.state.pose, again.state.pose)
+    np.testing.assert_array_equal(plant.measure().motor_angle, again.measure().motor_angle)
+    assert not np.array_equal(plant.state.pose, before.pose)
