@@ -148,8 +148,10 @@ observer's model linearised 5 periods before the declaration (before the onset, 
 the step) gave the same run (0.0152 against 0.0153 deg), but 20 periods before 0.026
 and 100 periods before 0.035 deg, the peaks then 70--100 ms after the edges (whole runs
 of ``micarosi_disturbance_planned``, the tensions and speeds at the onset taken from the
-model at the declaration as here; measured).  A real-time plan therefore needs the
-linearisation within about 5 ms of the step, some ten times faster than this one.
+model at the declaration as here; one run each, so within the spread of a few
+thousandths of a degree that sub-percent changes already give, but the late peaks are
+the old model's).  A real-time plan therefore needs the linearisation within about 5 ms
+of the step, some four times faster than this one, and the programme's setup likewise.
 """
 
 from __future__ import annotations
