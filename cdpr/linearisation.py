@@ -131,7 +131,7 @@ def linearise_period(
     def end(
         dx: FloatArray | None = None, dtau: FloatArray | None = None, w: FloatArray | None = None
     ) -> Plant:
-        p = copy.deepcopy(base)
+        p = base.probe_copy()
         if dx is not None:
             p.displace(dx)
         if w is not None:
@@ -142,7 +142,7 @@ def linearise_period(
     nominal = end()
 
     def tension_at(dx: FloatArray) -> FloatArray:
-        p = copy.deepcopy(base)
+        p = base.probe_copy()
         p.displace(dx)
         return p.state.tension
 

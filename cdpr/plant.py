@@ -120,7 +120,6 @@ import numba
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import lsq_linear
-from scipy.spatial.transform import Rotation
 
 from cdpr.cables import _kernels as kern
 from cdpr.cables.fem import FemCable
@@ -2108,16 +2107,34 @@ class Plant:
         """A copy that runs on independently (state, buffers, random generator), sharing the
         immutable robot description and parameters (a frozen pydantic model and a frozen
         dataclass, replaced and never changed in place).  Copying the robot file's pydantic
-        models took more than half of :func:`cdpr.linearisation.linearise_period`'s time,
-        which copies the plant for each of its 84 periods: on the MiCaRoSi's observer model
-        a copy took 327 us and 71 us sharing them, the linearisation 78 ms and 37 ms
-        (median of 8, both in one process; the same matrices to the bit; measured)."""
+        models took more than half of :func:`cdpr.linearisation.linearise_period`'s time
+        when it deep-copied the plant for each of its 84 periods (it now takes
+        :meth:`probe_copy`): on the MiCaRoSi's observer model a copy took 327 us and 71 us
+        sharing them, the linearisation 78 ms and 37 ms (median of 8, both in one process;
+        the same matrices to the bit; measured)."""
         memo[id(self.robot)] = self.robot
         memo[id(self.params)] = self.params
         new = object.__new__(type(self))
         memo[id(self)] = new
         for name, value in self.__dict__.items():
             setattr(new, name, copy.deepcopy(value, memo))
+        return new
+
+    def probe_copy(self) -> Plant:
+        """A copy to probe the dynamics from this state with (:meth:`displace`,
+        :meth:`add_wrench`, :meth:`step`, :meth:`deviation`, :attr:`state`), cheaper than
+        ``copy.deepcopy``: it owns every array of its own (copied) and shares the rest --
+        the frozen description, the effects' tables and the random generator, so that a
+        :meth:`measure` on it draws from this plant's noise stream.  What
+        :func:`cdpr.linearisation.linearise_period` runs its 84 periods on: a copy took
+        71 us and this one 7 us (measured); the same bits (``tests/cdpr/test_plant.py``).
+        Finite-element cables: a deep copy (their node arrays live in a helper object)."""
+        if self._fem is not None:
+            return copy.deepcopy(self)
+        new = copy.copy(self)
+        for name, value in self.__dict__.items():
+            if isinstance(value, np.ndarray):
+                setattr(new, name, value.copy())
         return new
 
     # -- configuration ----------------------------------------------------------------
@@ -2333,7 +2350,7 @@ class Plant:
         y, y0 = self._y, reference._y
         d = np.empty(12 + 2 * m)
         d[0:3] = y[0:3] - y0[0:3]
-        d[3:6] = _rotvec(_quat_to_R(y[3:7]) @ _quat_to_R(y0[3:7]).T)
+        d[3:6] = _relative_rotvec(y[3:7], y0[3:7])
         d[6:12] = y[7:13] - y0[7:13]
         d[12:] = y[13 : 13 + 2 * m] - y0[13 : 13 + 2 * m]
         return d
@@ -2555,9 +2572,28 @@ def _rpy_to_quat(nu: FloatArray) -> FloatArray:
     )
 
 
-def _rotvec(R: FloatArray) -> FloatArray:
-    """Rotation vector (3,) rad of the rotation matrix ``R`` (the logarithm of SO(3))."""
-    return np.asarray(Rotation.from_matrix(R).as_rotvec())
+def _relative_rotvec(q: FloatArray, q0: FloatArray) -> FloatArray:
+    """Rotation vector ``phi`` (3,) rad with ``R(q) = exp([phi]x) R(q0)``, for unit
+    quaternions ``[w, x, y, z]``: the logarithm of ``q q0^*`` (Hamilton product), taken
+    with ``w >= 0`` so that ``|phi| <= pi``.  Directly from the quaternions: scipy's
+    ``Rotation.from_matrix(R(q) R(q0)^T).as_rotvec()`` took 45 % of
+    :func:`cdpr.linearisation.linearise_period`'s time (measured); the same vectors to
+    rounding (``tests/cdpr/test_plant.py``)."""
+    w0, x0, y0, z0 = q0[0], -q0[1], -q0[2], -q0[3]
+    w1, x1, y1, z1 = q[0], q[1], q[2], q[3]
+    w = w1 * w0 - x1 * x0 - y1 * y0 - z1 * z0
+    # paired so that for q = q0 each pair cancels exactly: no rotation, exactly zero
+    v = np.array([
+        (w1 * x0 + x1 * w0) + (y1 * z0 - z1 * y0),
+        (w1 * y0 + y1 * w0) + (z1 * x0 - x1 * z0),
+        (w1 * z0 + z1 * w0) + (x1 * y0 - y1 * x0),
+    ])  # fmt: skip
+    if w < 0.0:
+        w, v = -w, -v
+    s = math.sqrt(float(v @ v))
+    if s < 1e-12:  # 2 atan2(s, w) / s -> 2 / w (relative error ~ s^2 / 3)
+        return (2.0 / w) * v if w > 0.0 else v
+    return (2.0 * math.atan2(s, w) / s) * v
 
 
 def _turn_quat(phi: FloatArray, q: FloatArray) -> FloatArray:

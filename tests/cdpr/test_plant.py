@@ -1028,3 +1028,69 @@ def test_a_deep_copy_runs_on_alone_and_shares_only_the_frozen_description(robot:
     np.testing.assert_array_equal(plant.state.pose, again.state.pose)
     np.testing.assert_array_equal(plant.measure().motor_angle, again.measure().motor_angle)
     assert not np.array_equal(plant.state.pose, before.pose)
+
+
+def test_the_relative_rotation_vector_is_the_logarithm_of_so3() -> None:
+    """``deviation``'s orientation part, from the quaternions directly: the rotation vector
+    ``phi`` with ``R(q) = exp([phi]x) R(q0)``, as scipy finds it from the matrices, to
+    1e-12 rad over random rotations, tiny ones and ones near half a turn (there by the
+    rotation it stands for, the axis' sign being free at pi), for either sign of the
+    quaternions, and ``|phi| <= pi``."""
+    from scipy.spatial.transform import Rotation
+
+    from cdpr.plant import _quat_to_R, _relative_rotvec
+
+    rng = np.random.default_rng(5)
+    cases = []
+    for _ in range(300):
+        q0 = Rotation.random(random_state=rng).as_quat(scalar_first=True)
+        for angle in (rng.uniform(0, math.pi), 1e-9 * rng.uniform(), math.pi - 1e-7 * rng.uniform(), 0.0):
+            axis = rng.normal(size=3)
+            turn = Rotation.from_rotvec(angle * axis / np.linalg.norm(axis))
+            q = (turn * Rotation.from_quat(q0, scalar_first=True)).as_quat(scalar_first=True)
+            cases.append((q * rng.choice([-1.0, 1.0]), q0 * rng.choice([-1.0, 1.0]), angle))
+    for q, q0, angle in cases:
+        phi = _relative_rotvec(q, q0)
+        ref = Rotation.from_matrix(_quat_to_R(q) @ _quat_to_R(q0).T).as_rotvec()
+        assert np.linalg.norm(phi) <= math.pi + 1e-12
+        if angle < math.pi - 1e-6:
+            np.testing.assert_allclose(phi, ref, atol=1e-12)
+        else:
+            same = Rotation.from_rotvec(ref).as_matrix()
+            np.testing.assert_allclose(Rotation.from_rotvec(phi).as_matrix(), same, atol=1e-12)
+
+
+def test_a_probe_copy_steps_alone_and_linearises_to_the_same_bits(robot: RobotConfig) -> None:
+    """:meth:`Plant.probe_copy` owns its arrays: displaced, given a wrench and stepped, it
+    leaves the original where it was, and it moves as a deep copy does, to the bit; so
+    :func:`cdpr.linearisation.linearise_period`, which runs on such copies, gives the
+    matrices it gave on deep copies."""
+    import copy
+
+    from cdpr.linearisation import linearise_period
+
+    effects = {"cable_elasticity": {}, "friction": {"viscous": 2e-5}}
+    plant = Plant(with_effects(robot, **effects), seed=1)
+    tau = plant.hold_torques + 0.02
+    plant.step(tau, duration=0.004)
+    before = plant.state
+    probe, deep = plant.probe_copy(), copy.deepcopy(plant)
+    dx = np.full(plant.minimal_dimension, 1e-5)
+    for p in (probe, deep):
+        p.displace(dx)
+        p.add_wrench([1.0, 0, -3.0, 0, 0.1, 0])
+        p.step(tau, duration=0.005)
+    np.testing.assert_array_equal(probe.deviation(deep), np.zeros(plant.minimal_dimension))
+    np.testing.assert_array_equal(probe.state.tension, deep.state.tension)
+    np.testing.assert_array_equal(plant.state.pose, before.pose)
+    np.testing.assert_array_equal(plant.state.tension, before.tension)
+    assert probe.t == deep.t > plant.t
+    fast = linearise_period(plant, tau)
+    original = Plant.probe_copy
+    try:
+        Plant.probe_copy = lambda self: copy.deepcopy(self)  # type: ignore[method-assign]
+        slow = linearise_period(plant, tau)
+    finally:
+        Plant.probe_copy = original  # type: ignore[method-assign]
+    for name in ("A", "B", "E", "C_tension", "drift", "tension"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
