@@ -8,10 +8,10 @@ circle (4.33) under the scenario's stack with the observer following it and, eve
 ``--every`` cycles, plans the answer to a -100 N push declared 3 samples after its onset
 from a copy of the observer that takes it in (:meth:`ModelWrenchObserver.jump`; the push
 is not applied), re-plans it a sample later on a force 3 N off (as on the detector's
-refined estimate: the first plan's linearisation reused), and times the whole plan and the
-re-plan beside the plan's linearisation alone (the baseline, measured on the same model in
-the same run) and the stack's own cycle; median and p99, and how many 1 ms control periods
-a plan takes.
+refined estimate: the first plan's linearisation, programme and QP workspace reused), and
+times the whole plan and the re-plan beside the plan's linearisation alone (the baseline,
+measured on the same model in the same run) and the stack's own cycle; median and p99,
+and how many 1 ms control periods a plan takes.
 
 Run: ``python benchmarks/transient_plan.py [--plans N] [--every K]``
 """

@@ -101,10 +101,12 @@ turns the platform by 0.083 deg and with the plan by 0.0039 deg
 (``tests/controllers/test_transient_plan.py``); in ``micarosi_disturbance_observed``'s
 loop with the detector's estimates (``micarosi_disturbance_planned``, steps declared 3
 samples after their onset and re-planned a sample later) the peak falls from 0.140 to
-0.0153 deg, five of the six edges within 0.01 deg, and to 0.0153 and 0.0220 deg with
-``W_u`` changed by 1 % either way (with ``W_u`` = 20: 0.0176--0.0227 deg over three runs;
-measured).  At this scale the loop answers sub-percent changes of the torques by as much
-as the criterion, so variants are judged over several runs.
+0.0152--0.0220 deg over seven runs whose ``W_u`` differed by 1 % or whose arithmetic
+differed by rounding, one to four of the six edges over 0.01 deg where counted (with ``W_u`` = 20:
+0.0176--0.0227 deg over three runs; measured).  At this
+scale the loop answers sub-percent changes of the torques, or rounding, by as much as the
+criterion (the estimates' quantisation errors are drawn anew), so variants are judged
+over several runs.
 
 What is left is the estimate's error.  With each declared step's force replaced by the
 true step at the same sample (``micarosi_disturbance_planned_true``) the peak is 0.0104
@@ -114,7 +116,8 @@ whole run within the criterion (measured).  With the detector's estimates the pe
 pass 0.01 deg come 25--83 ms after the edge instead: the stack's answer to the
 estimate's error, a step it was not told, which the thesis's stack lets through at about
 0.007 deg per N if it scales as the untold 50 N payload's 0.34 deg does (the payload's
-estimate was 2.3 N off after its refit, its peak 0.0153 deg at 32 ms).  Refits at more
+estimate was 2.3 N off after its refit, its peak 0.0153 deg at 32 ms, in a run before the
+last reordering of the arithmetic).  Refits at more
 samples did not help (at each of the first two samples after the declaration: 0.0126,
 0.0171 and 0.0167 deg over three whole runs, ``W_u`` 5, 4.95 and 5.05; three samples:
 0.0158 deg; :class:`~controllers.wrench_kalman.WrenchStepDetector`), nor did fitting on
@@ -131,27 +134,35 @@ largest: declared 2 samples after the onset the -100 N push read 17 N along y, a
 plan that followed it turned the platform by 0.17 deg (measured with the plant's earlier
 handling of drum reversals, :func:`cdpr.plant._reversed_speed`).
 
-A plan takes 0.050 s here, median (p99 0.055 s; ``benchmarks/transient_plan.py``; 0.074 s
-before the plant's copies shared its frozen description, :meth:`cdpr.plant.Plant.__deepcopy__`):
-the linearisation, 84 periods of the model, 0.018 s of it; the QP (320 variables, up to 824
-tension rows) takes DAQP 13--25 ms, nearly all of it the setup (factoring the programme;
-the active-set iterations, 18--20, take about 1 ms).  Solving on a growing set of the
-violated tension rows instead (3 passes, 23 rows) reached the same optimum in the same
-13 ms (measured).  OSQP, which planned before, took 0.6 s on the same
-programme, 925 iterations to its 1e-4 tolerances, and stopped at a cost 0.008 % above
-DAQP's optimum with bounds violated by 4e-4 (DAQP: 5e-14; measured): an operator-
-splitting method factors this dense problem as a sparse one, and its cost is flat along
-some torque directions.  A re-plan, which reuses the linearisation, takes 0.032 s.
+A plan takes 0.033 s here, median (p99 0.065 s; ``benchmarks/transient_plan.py``), and
+a re-plan 3.3 ms (p99 5.3 ms).  Of a plan, the linearisation (84 periods of the model)
+takes 7 ms, the programme's matrices 10 ms and DAQP 13--16 ms, nearly all of it the
+setup that factors the programme (the active-set iterations, 18--20, take about 1 ms).
+The matrices and DAQP's workspace depend on the linearisation alone, in periods counted
+from the plan's first torque, so a re-plan keeps both and only updates the linear term
+and the bounds, the last active set its warm start
+(``test_a_re_plan_on_the_kept_workspace_finds_the_fresh_optimum``).  Before, a plan took
+0.074 s and a re-plan 0.032 s: the plant's copies copied its frozen description and
+scipy took the orientation difference from rotation matrices (the linearisation 78 ms;
+:meth:`cdpr.plant.Plant.probe_copy`; measured), and each plan set DAQP up anew.  Solving
+on a growing set of the violated tension rows instead (3 passes, 23 rows) reached the
+same optimum in the same 13 ms as the whole programme (measured).  OSQP, which planned
+before, took 0.6 s on the same programme, 925 iterations to its 1e-4 tolerances, and
+stopped at a cost 0.008 % above DAQP's optimum with bounds violated by 4e-4 (DAQP:
+5e-14; measured): an operator-splitting method factors this dense problem as a sparse
+one, and its cost is flat along some torque directions.
+
 It is not yet a real-time computation: in simulation the loop waits for it.  Nor can
 the linearisation simply be made ahead, in the background along the trajectory: the
 observer's model linearised 5 periods before the declaration (before the onset, without
-the step) gave the same run (0.0152 against 0.0153 deg), but 20 periods before 0.026
-and 100 periods before 0.035 deg, the peaks then 70--100 ms after the edges (whole runs
-of ``micarosi_disturbance_planned``, the tensions and speeds at the onset taken from the
-model at the declaration as here; one run each, so within the spread of a few
-thousandths of a degree that sub-percent changes already give, but the late peaks are
-the old model's).  A real-time plan therefore needs the linearisation within about 5 ms
-of the step, some four times faster than this one, and the programme's setup likewise.
+the step) gave the same run (0.0152 against 0.0153 deg, before the last reordering of
+the arithmetic), but 20 periods before 0.026 and 100 periods before 0.035 deg, the peaks
+then 70--100 ms after the edges (whole runs of ``micarosi_disturbance_planned``, the
+tensions and speeds at the onset taken from the model at the declaration as here; one
+run each, so within the spread of a few thousandths of a degree that sub-percent changes
+already give, but the late peaks are the old model's).  A real-time first plan therefore
+needs the linearisation, the matrices and DAQP's setup within about 5 ms of the step,
+some six times faster than now.
 """
 
 from __future__ import annotations
@@ -329,12 +340,29 @@ def coulomb_deviation(omega_nom: FloatArray, deviation: FloatArray, tau_c: float
 
 
 @dataclass
+class _Programme:
+    """What of a step's programme depends on the linearisation alone, in periods counted
+    from the plan's first torque (period ``L``): the states (H + tail, N, nv) and tensions
+    per planned torque, the cost rows ``Psi``, the Hessian, the tension rows the torques
+    reach and DAQP's workspace, set up on them once (its setup, factoring the programme,
+    was most of a plan's QP time: 13--25 ms against 1 ms for the iterations)."""
+
+    cols: FloatArray
+    Psi: FloatArray
+    Hq: FloatArray
+    reach: npt.NDArray[np.bool_]
+    Cr: FloatArray
+    solver: daqp.Model | None = None
+
+
+@dataclass
 class _Linear:
     """The robot linearised for one step's plans (:meth:`StepTransientPlanner._linearise`):
     the one-period map with the torque path ``F, G`` and the step's ``Ea`` (N, 3), the drums'
     own torque input ``Bd`` (N, m), the tensions ``Cf`` (m, N), the motor angles' first row,
     the period (s), the stack's sensitivity ``S`` (m, 3), the Coulomb level (N m) and the
-    tensions (N) and motor speeds (rad/s) at the onset (the first plan sets the last two)."""
+    tensions (N) and motor speeds (rad/s) at the onset (the first plan sets the last two);
+    ``programme`` the first plan's, which its re-plans reuse."""
 
     F: FloatArray
     G: FloatArray
@@ -347,6 +375,7 @@ class _Linear:
     tau_c: float
     tension: FloatArray
     speed: FloatArray
+    programme: _Programme | None = None
 
 
 class StepTransientPlanner:
@@ -416,6 +445,52 @@ class StepTransientPlanner:
             speed=np.asarray(model.state.motor_velocity, dtype=float),
         )  # fmt: skip
 
+    def _rows(self, Z: FloatArray, T: FloatArray) -> FloatArray:
+        """The cost's residual rows (rotation, position, tension) of state responses Z
+        (periods, N, c) whose tensions are T (periods, m, c)."""
+        w, c = self.weights, Z.shape[2]
+        rot, pos = (w.rotation * Z[:, 3:6]).reshape(-1, c), (w.position * Z[:, 0:3]).reshape(-1, c)
+        return np.concatenate([rot, pos, (w.tension * T).reshape(-1, c)])
+
+    def _programme(self, lm: _Linear) -> _Programme:
+        """The parts of the programme that depend on the linearisation ``lm`` alone
+        (:class:`_Programme`), in periods counted from the plan's first torque."""
+        w = self.weights
+        F, G, Cf = lm.F, lm.G, lm.Cf
+        m, H = Cf.shape[0], w.horizon
+        P, N, nv = H + w.tail, F.shape[0], H * m
+        # impulse responses F^j G (P, N, m): the state after period r of a command at period i
+        # is Phi[r - i]
+        Phi = np.empty((P, N, m))
+        Phi[0] = G
+        for j in range(1, P):
+            Phi[j] = F @ Phi[j - 1]
+        cols = np.zeros((P, N, nv))  # the state after each period per planned torque
+        for i in range(H):
+            cols[i:, :, i * m : (i + 1) * m] = Phi[: P - i]
+        Ct3 = np.einsum("ij,kjc->kic", Cf, cols)  # (P, m, nv) the tensions per planned torque
+        Psi = self._rows(cols, Ct3)
+        Ct = Ct3.reshape(P * m, nv)
+        reach = np.abs(Ct).max(axis=1) > 1e-9
+        Hq = np.ascontiguousarray(Psi.T @ Psi + w.torque**2 * np.eye(nv))
+        return _Programme(cols=cols, Psi=Psi, Hq=Hq, reach=reach, Cr=np.ascontiguousarray(Ct[reach]))
+
+    @staticmethod
+    def _solve(prog: _Programme, q_lin: FloatArray, hi: FloatArray, lo: FloatArray) -> tuple[FloatArray, int]:
+        """Solve the programme with the linear term ``q_lin`` and the bounds ``lo`` .. ``hi``
+        (the torques' own, then the rows of ``Cr``): on DAQP's workspace of ``prog``, set up
+        at the first call and updated after (its active set carried over as a warm start)."""
+        if prog.solver is None:
+            prog.solver = daqp.Model()
+            sense = np.zeros(hi.shape[0], dtype=np.int32)  # inequalities, none active at the start
+            flag = prog.solver.setup(prog.Hq, q_lin, prog.Cr, hi, lo, sense)[0]
+        else:
+            flag = prog.solver.update(f=q_lin, bupper=hi, blower=lo)
+        if flag < 0:
+            return np.full(prog.Hq.shape[0], math.nan), int(flag)
+        x, _, exitflag, _ = prog.solver.solve()
+        return np.asarray(x, dtype=float), int(exitflag)
+
     def plan(
         self,
         model: Plant,
@@ -473,16 +548,6 @@ class StepTransientPlanner:
         told[L:] = f
         comp = self.stack.rho[:, None] * S  # (m, 3) N m per N: the stack's static answer
         steps = np.broadcast_to(f, (K, 3))
-        # impulse responses F^j G (K, N, m): the state after period q of a command at period p
-        # is Phi[q - p]
-        Phi = np.empty((K, N, m))
-        Phi[0] = G
-        for j in range(1, K):
-            Phi[j] = F @ Phi[j - 1]
-        cols = np.zeros((K, N, H * m))  # the state after each period per planned torque
-        for i in range(H):
-            p = L + i
-            cols[p:, :, i * m : (i + 1) * m] = Phi[: K - p]
         # the step from period 0, the stack's static answer and the commands sent
         free = self._respond(F, lm.Ea, steps) + self._respond(F, G, told @ comp.T + commands)
         if previous is None:
@@ -490,17 +555,9 @@ class StepTransientPlanner:
             # has done since
             lm.tension = lm.tension - Cf @ free[L - 1]
             lm.speed = lm.speed - free[L - 1, lm.angles + m : lm.angles + 2 * m]
-
-        def rows(Z: FloatArray, T: FloatArray) -> FloatArray:
-            """The residual rows (rotation, position, tension) of state responses Z (K, N, c)
-            whose tensions are T (K, m, c)."""
-            c = Z.shape[2]
-            rot, pos = (w.rotation * Z[:, 3:6]).reshape(-1, c), (w.position * Z[:, 0:3]).reshape(-1, c)
-            return np.concatenate([rot, pos, (w.tension * T).reshape(-1, c)])
-
-        Ct3 = np.einsum("ij,kjc->kic", Cf, cols)  # (K, m, nv) the tensions per planned torque
-        Psi = rows(cols, Ct3)
-        Ct = Ct3.reshape(K * m, H * m)
+        if lm.programme is None:
+            lm.programme = self._programme(lm)
+        prog = lm.programme
         before = np.broadcast_to(lm.tension, (K, m))
         # the drums' Coulomb friction (module docstring, 4.): before the plan's first torque
         # arrives (period L + dead), the step, the static answer and what was sent decide which
@@ -511,16 +568,14 @@ class StepTransientPlanner:
         d[:first] = coulomb_deviation(lm.speed, free[:first, speed], lm.tau_c)
         known = free + self._respond(F, lm.Bd, d)  # (K, N) all but the planned torques
         nv = H * m
-        Hq = np.ascontiguousarray(Psi.T @ Psi + w.torque**2 * np.eye(nv))
-        r0 = rows(known[:, :, None], (known @ Cf.T)[:, :, None])[:, 0]
-        r0[-K * m :] -= w.tension * np.tile(S @ f, K)  # tensions count from the static answer S f
-        q_lin = Psi.T @ r0
+        # the cost's linear term: only the periods from L on depend on the planned torques
+        ahead = known[L:]
+        r0 = self._rows(ahead[:, :, None], (ahead @ Cf.T)[:, :, None])[:, 0]
+        r0[-(K - L) * m :] -= w.tension * np.tile(S @ f, K - L)  # tensions count from the static answer S f
+        q_lin = prog.Psi.T @ r0
         # bound only the tensions the planned torques reach (before they arrive, through the
         # torque path, the step's first periods are what they are)
-        reach = np.abs(Ct).max(axis=1) > 1e-9
-        free_t = (before + known @ Cf.T).ravel()[reach]
-        Cr = np.ascontiguousarray(Ct[reach])
-        sense = np.zeros(nv + Cr.shape[0], dtype=np.int32)  # inequalities, none active at the start
+        free_t = (before[L:] + ahead @ Cf.T).ravel()[prog.reach]
         u, status = np.zeros(nv), "not run"  # no feasible plan: the static answer alone
         limits = self.stack.robot.tension
         bounds = ((self.f_min, self.f_max, ""), (limits.min, limits.max, " without the margin"))
@@ -528,14 +583,15 @@ class StepTransientPlanner:
             # DAQP: the first nv bounds are the torques' own, the rest the rows of Cr
             lo = np.concatenate([np.full(nv, -w.max_torque), t_lo - free_t])
             hi = np.concatenate([np.full(nv, w.max_torque), t_hi - free_t])
-            x, _, flag, _ = daqp.solve(Hq, q_lin, Cr, hi, lo, sense.copy())
+            x, flag = self._solve(prog, q_lin, hi, lo)
             status = _DAQP_EXIT.get(int(flag), f"DAQP exit flag {flag}")
             if flag == 1 and np.all(np.isfinite(x)):
                 u = np.asarray(x, dtype=float)
                 status += note
                 break
         commands[L : L + H] += u.reshape(H, m)
-        Xs = known + (cols.reshape(K * N, nv) @ u).reshape(K, N)
+        Xs = known.copy()
+        Xs[L:] += (prog.cols.reshape((K - L) * N, nv) @ u).reshape(K - L, N)
         # from period ``first`` on, the Coulomb torque the predicted speeds imply is cancelled
         # by commands ``dead`` periods ahead, the lag inverted: the robot then moves as the
         # smooth model predicts; the prediction keeps the cancellation's own (model) effect

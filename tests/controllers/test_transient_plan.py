@@ -248,6 +248,30 @@ def test_a_re_plan_on_the_same_estimate_keeps_the_plan():
         StepTransientPlanner(stack, *TORQUE_PATH).plan(obs.plant, obs.torque, pose, PUSH, L + 1, 0, first)
 
 
+def test_a_re_plan_on_the_kept_workspace_finds_the_fresh_optimum():
+    """A re-plan solves on the first plan's DAQP workspace, its setup (most of the QP's
+    time) kept and its active set the warm start: on a force 10 N off along y, which moves
+    the active tension rows, it finds what a workspace set up afresh finds, to 1e-9 of the
+    largest torque, and the first plan's programme is the re-plan's."""
+    drive, stack = circle_loop(ROBOT, {"events": []}, 0)
+    obs = circle_observer(ROBOT, stack)
+    pose = circle(0.0).pose
+    off = PUSH + [0.0, 10.0, 0.0]
+    kept = StepTransientPlanner(stack, *TORQUE_PATH)
+    first = kept.plan(obs.plant, obs.torque, pose, PUSH, L, 0)
+    assert kept._last is not None
+    programme = kept._last[1].programme
+    warm = kept.plan(obs.plant, obs.torque, pose, off, L + 1, 0, first)
+    assert kept._last[1].programme is programme and programme is not None and programme.solver is not None
+    fresh = StepTransientPlanner(stack, *TORQUE_PATH)
+    first_again = fresh.plan(obs.plant, obs.torque, pose, PUSH, L, 0)
+    assert fresh._last is not None and fresh._last[1].programme is not None
+    fresh._last[1].programme.solver = None  # set up again for the re-plan
+    cold = fresh.plan(obs.plant, obs.torque, pose, off, L + 1, 0, first_again)
+    assert warm.status == cold.status == "solved"
+    np.testing.assert_allclose(warm.torques, cold.torques, rtol=0, atol=1e-9 * np.abs(cold.torques).max())
+
+
 def test_bad_weights_and_steps_are_refused():
     with pytest.raises(ValueError, match="rotation"):
         TransientWeights(rotation=math.nan)
