@@ -101,15 +101,16 @@ QP with tension bounds (:mod:`controllers.transient_plan`), the stack handed the
 measurement less the plan's prediction while it acts, the drums' Coulomb friction
 cancelled where the transient reverses them, steps declared 3 samples after their onset
 and re-planned on the estimate refined a sample later, the told force then following
-the observer's estimate within 200 ms: 0.0153 deg and 1.0 mm at most, the edges at
-0.0062-0.0153 deg (five of six within 0.01 deg), 0.0153-0.0220 deg over three runs whose
-torque weights differed by 1 % (a plan takes 0.05 s, not yet real time), 0.0063 deg away
-from the edges.  What is left is the estimate's error: ``micarosi_disturbance_planned_true``
-replaces each declared step's force by the true step, at the same sample, and peaks at
-0.0104 deg, every edge 6-7 ms after it as the plans predict (0.0093 and 0.0085 deg with
-the plans' torque weight 2 or 1 per N m: within the criterion), where with the detector's
-estimates (the payload's 2.3 N off after its refit) the peaks over 0.01 deg come 30-40 ms
-after the edge, the stack's answer to a step it was not told.  With pushes that rise
+the observer's estimate within 200 ms: 0.0188 deg and 1.0 mm at most, the edges at
+0.0061-0.0188 deg (four of six within 0.01 deg), 0.0152-0.0220 deg over seven runs whose
+torque weights or arithmetic differed by 1 % or by rounding (a plan takes 0.03-0.07 s, a
+re-plan 3-7 ms, not yet real time), 0.0063 deg away from the edges.  What
+is left is the estimate's error: ``micarosi_disturbance_planned_true`` replaces each
+declared step's force by the true step, at the same sample, and peaks at 0.0104 deg,
+every edge 6-7 ms after it as the plans predict (0.0093 and 0.0085 deg with the plans'
+torque weight 2 or 1 per N m: within the criterion), where with the detector's estimates
+(the payload's 2.3 N off after its refit) the peaks over 0.01 deg come 20-40 ms after
+the edge, the stack's answer to a step it was not told.  With pushes that rise
 over 0.5 s (cosine ramps) the events stay at 0.03-0.07 deg (measured on 10 s excerpts,
 with the plain low-passed stretch tensions and the plant's earlier handling of drum
 reversals).  The criterion is kept as the issue states it, so the scenario reports
@@ -117,10 +118,10 @@ reversals).  The criterion is kept as the issue states it, so the scenario repor
 
 The encoders simulated here resolve 2^20 counts per revolution; the MiCaRoSi's motors
 (AM8033-0E21, OCT feedback) resolve 18 bit (:data:`MOTOR_COUNTS_PER_REV`).  Away from the
-steps this does not matter (0.0065 deg against 0.0063), but the step estimates are what
-the planned loop lacks, and with the motors' resolution ``micarosi_disturbance_planned_18bit``
-peaks at 0.046 deg, where this scenario's figures, and those of the studies built on it,
-were measured at 2^20."""
+steps this does not matter (0.0063 deg at either), but the step estimates are what the
+planned loop lacks, and with the motors' resolution ``micarosi_disturbance_planned_18bit``
+peaks at 0.025-0.082 deg over five runs (0.0152-0.0220 at 2^20), where this scenario's
+figures, and those of the studies built on it, were measured at 2^20."""
 
 from __future__ import annotations
 
@@ -328,8 +329,9 @@ def run_planned(
     observer's model at the declaring sample linearised, the 40-period torque transient that
     minimises the rotation with every tension kept 5 N inside the limits, and the stack
     handed the measurement less the plan's prediction while it acts).  The same metrics,
-    plus ``plans``, ``plan_s_max`` (the longest planning, wall time; the simulated loop waits
-    for it), ``plan_max_torque_Nm``, ``plans_not_solved`` (no transient then) and
+    plus ``plans``, ``plan_s_max`` and ``replan_s_max`` (the longest planning and
+    re-planning, wall time; the simulated loop waits for them), ``plan_max_torque_Nm``,
+    ``plans_not_solved`` (no transient then) and
     ``plans_without_margin`` (only the limits themselves kept), ``plans_superseded`` (plans a
     later declaration cut short: the new plan, made where the robot then is, replaces the
     one acting; none here, the events are seconds apart); steps are declared 3 samples
@@ -337,15 +339,19 @@ def run_planned(
     pose the stack is handed (the measurement less the plan's prediction), not the forward
     kinematics of the encoders.  Each declared step is estimated again a sample later and re-planned on
     (:data:`PLANNED_REFINE`; ``replans``).  ``event{i}_{start,end}_peak_after_ms`` say when
-    after each edge its peak came.  Measured: 0.0153 deg and 1.0 mm at most (0.140 deg and
-    1.5 mm observed without plans), the six edges at 0.0153, 0.0098 (payload on, off),
-    0.0062, 0.0070 (-100 N), 0.0099, 0.0075 deg (+100 N; observed: 0.140, 0.125, 0.055,
-    0.116, 0.104, 0.072), the peaks 32, 38, 6, 7, 30 and 7 ms after the edges, six plans
-    and six re-plans, each within 0.06 s, no false alarm, tensions 9.6-145 N, 0.0063 deg
-    away from the edges, 55-80 s here.  With the torque weight changed by 1 % either way,
-    0.0153 and 0.0220 deg at most (:mod:`controllers.transient_plan`).  The peaks 30-40 ms
-    after an edge are the stack's answer to the estimate's error: with the true steps
-    (:func:`run_planned_true`) every edge peaks 6-7 ms after it, at 0.0104 deg at most."""
+    after each edge its peak came.  Measured: 0.0188 deg and 1.0 mm at most (0.140 deg and
+    1.5 mm observed without plans), the six edges at 0.0153, 0.0188 (payload on, off),
+    0.0061, 0.0076 (-100 N), 0.0133, 0.0075 deg (+100 N; observed: 0.140, 0.125, 0.055,
+    0.116, 0.104, 0.072), the peaks 32, 28, 28, 7, 30 and 22 ms after the edges, six plans
+    (the longest 0.07 s, one-time set-up included) and six re-plans (within 7 ms), no false
+    alarm, tensions 9.6-145 N, 0.0063 deg away from the edges, 47 s here.  Single runs are
+    draws: the estimates' quantisation errors come out anew with any change of the
+    arithmetic, and over seven runs whose torque weights differed by 1 % or whose
+    arithmetic differed by rounding (the plant's orientation difference, the programme's
+    order) the peak was 0.0152-0.0220 deg, one to four edges over 0.01 deg where counted
+    (:mod:`controllers.transient_plan`).  The peaks 20-40 ms after an edge are the stack's
+    answer to the estimate's error: with the true steps (:func:`run_planned_true`) every
+    edge peaks 6-7 ms after it, at 0.0104 deg at most."""
     return _run(robot, seed, out, drive, known=False, observed=True, planned=True)
 
 
@@ -362,9 +368,10 @@ def run_planned_true(
     refit then), at the same sample: the bound of the planned transient with an exact
     estimate 3 samples after the onset, as ``micarosi_disturbance_known`` is the stack's
     with an ideal observer.  The same metrics.  Measured: 0.0104 deg and 1.0 mm at most,
-    the six edges at 0.0104, 0.0092 (payload on, off), 0.0062, 0.0067 (-100 N), 0.0061,
+    the six edges at 0.0104, 0.0096 (payload on, off), 0.0061, 0.0072 (-100 N), 0.0074,
     0.0063 deg (+100 N), each peak 6-7 ms after its edge, where the plans predict theirs
-    (the payload's 0.0102 deg), tensions 9.9-145 N, 43 s here; with the plans' torque
+    (the payload's 0.0102 deg), tensions 10.0-145 N, 45 s here (the same over runs whose
+    arithmetic differed by rounding: 0.0104 deg each time); with the plans' torque
     weight 2 or 1 per N m (:class:`~controllers.transient_plan.TransientWeights`, default
     5) 0.0093 and 0.0085 deg, the whole run within the criterion (with the detector's
     estimates, weights below 5 made the pushes worse)."""
@@ -381,15 +388,21 @@ def run_planned_18bit(
 ) -> ScenarioResult:
     """:func:`run_planned` with the simulated encoders, and the observer's quantisation
     noise, at :data:`MOTOR_COUNTS_PER_REV` (18 bit, the AM8033-0E21's feedback) instead of
-    :data:`EFFECTS`'s 2^20.  The same metrics.  Measured: 0.0464 deg and 1.0 mm at most
-    (2^20: 0.0153 deg), the six edges at 0.0114, 0.0195 (payload on, off), 0.0464, 0.0148
-    (-100 N), 0.0086, 0.0159 deg (+100 N), the six steps declared 2-3 ms after their onset
-    with no false alarm, tensions 9.1-144 N, 0.0065 deg away from the edges, 55 s here.
+    :data:`EFFECTS`'s 2^20.  The same metrics.  Measured: 0.0254 deg and 1.0 mm at most
+    (2^20: 0.0188 deg), the six edges at 0.0114, 0.0102 (payload on, off), 0.0092, 0.0187
+    (-100 N), 0.0164, 0.0254 deg (+100 N), the six steps declared 2-3 ms after their onset
+    with no false alarm, tensions 9.5-145 N, 0.0063 deg away from the edges, 50 s here.
     Each quantum is four times the angle, and the detector's estimates err the more
     (:class:`~controllers.wrench_kalman.WrenchStepDetector`: 0.4 N per axis of quantisation
     at 2^20).  With the true steps at 18 bit (``_run(..., true_steps=True,
-    counts_per_rev=2**18)``) 0.0174 deg, the payload's end declared only 4 samples after
-    it and planned a sample later (0.0104 deg at 2^20)."""
+    counts_per_rev=2**18)``) 0.0104 deg, as at 2^20 (0.0174 deg in a run where the
+    payload's end was declared only 4 samples after it).  The run's peak is a draw of the
+    estimates' quantisation errors as much as the design's: over five runs whose
+    arithmetic differed by rounding or whose torque weight was 4.95 or 5.05 per N m it
+    was 0.025-0.082 deg (0.046, 0.048, 0.025; 0.045 and 0.082), and refitting each step at
+    each of the first 4 samples after its declaration (:data:`PLANNED_REFINE` 4, where at
+    2^20 more refits did not help) gave 0.012, 0.018 and 0.040 deg at 5, 4.95 and 5.05
+    (refine 2: 0.027, refine 8: 0.061 deg at 5; measured, one run each)."""
     return _run(
         robot, seed, out, drive, known=False, observed=True, planned=True, counts_per_rev=MOTOR_COUNTS_PER_REV
     )
@@ -501,7 +514,8 @@ def _run(
     planner = StepTransientPlanner(stack, *TORQUE_PATH) if planned else None
     plans: list[TransientPlan] = []
     superseded = replans = 0  # plans a later declaration cut short; re-plans on refined estimates
-    plan_s: list[float] = []  # the re-plans' times (the plans' own are in plans)
+    plan_s: list[float] = []  # the plans' times (a re-plan replaces its plan in plans)
+    replan_s: list[float] = []  # the re-plans' times
     told_ring: dict[int, np.ndarray] = {}  # the force told at recent cycles
     told_level = told_before = np.zeros(6)
     drv.start()
@@ -526,13 +540,14 @@ def _run(
                         told_before = told_ring[k - L]
                         pose = circle(T[k]).pose
                         plans.append(planner.plan(observer.plant, observer.torque, pose, f, L, k - L))
+                        plan_s.append(plans[-1].plan_s)
                     elif len(detector.refined) > refined and plans and plans[-1].active(k):
                         _, L, f = detector.refined[-1]  # the same step, estimated again: re-planned
                         last = plans[-1]  # its linearisation is reused: model and pose not read
                         plans[-1] = planner.plan(
                             observer.plant, observer.torque, circle(T[k]).pose, f, L, last.onset, last
                         )
-                        plan_s.append(plans[-1].plan_s)
+                        replan_s.append(plans[-1].plan_s)
                         replans += 1
             plan = plans[-1] if plans and plans[-1].active(k) else None
             if plan is not None and tell is not None:
@@ -609,7 +624,8 @@ def _run(
         metrics.update(_observer_metrics(T, estimate, declared_at, events))
     if planner is not None:
         metrics["plans"] = float(len(plans))
-        metrics["plan_s_max"] = max([p.plan_s for p in plans] + plan_s, default=0.0)
+        metrics["plan_s_max"] = max(plan_s, default=0.0)
+        metrics["replan_s_max"] = max(replan_s, default=0.0)
         metrics["replans"] = float(replans)
         metrics["plan_max_torque_Nm"] = max((float(np.abs(p.torques).max()) for p in plans), default=0.0)
         metrics["plans_not_solved"] = float(sum(not p.status.startswith("solved") for p in plans))
