@@ -310,9 +310,11 @@ def run_observed(
     an event's start or end to its step's declaration).  Measured: 0.140 deg and 1.5 mm at
     most (0.336 deg and 8.9 mm told nothing, 0.072 deg and 1.0 mm told every wrench at its
     onset), the six steps declared 2-3 ms after their onsets, no false alarm, the floor
-    12.4 N.  Telling the Kalman estimate itself (low-passed, while it stayed above 30 N)
-    gave 0.206 deg: it takes 5 ms and more to follow a step (measured with the plant's
-    earlier handling of drum reversals)."""
+    11.2 N (12.4 N before the plant's orientation difference was computed from the
+    quaternions, which moved the observer's gains by rounding).  Telling the Kalman
+    estimate itself (low-passed, while it stayed above 30 N) gave 0.206 deg: it takes 5 ms
+    and more to follow a step (measured with the plant's earlier handling of drum
+    reversals)."""
     return _run(robot, seed, out, drive, known=False, observed=True)
 
 
@@ -341,8 +343,8 @@ def run_planned(
     (:data:`PLANNED_REFINE`; ``replans``).  ``event{i}_{start,end}_peak_after_ms`` say when
     after each edge its peak came.  Measured: 0.0188 deg and 1.0 mm at most (0.140 deg and
     1.5 mm observed without plans), the six edges at 0.0153, 0.0188 (payload on, off),
-    0.0061, 0.0076 (-100 N), 0.0133, 0.0075 deg (+100 N; observed: 0.140, 0.125, 0.055,
-    0.116, 0.104, 0.072), the peaks 32, 28, 28, 7, 30 and 22 ms after the edges, six plans
+    0.0061, 0.0076 (-100 N), 0.0133, 0.0075 deg (+100 N; observed: 0.140, 0.107, 0.050,
+    0.107, 0.091, 0.084), the peaks 32, 28, 28, 7, 30 and 22 ms after the edges, six plans
     (the longest 0.07 s, one-time set-up included) and six re-plans (within 7 ms), no false
     alarm, tensions 9.6-145 N, 0.0063 deg away from the edges, 47 s here.  Single runs are
     draws: the estimates' quantisation errors come out anew with any change of the
