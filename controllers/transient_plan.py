@@ -102,11 +102,11 @@ turns the platform by 0.083 deg and with the plan by 0.0039 deg
 loop with the detector's estimates (``micarosi_disturbance_planned``, steps declared 3
 samples after their onset and re-planned a sample later) the peak falls from 0.140 to
 0.0152--0.0220 deg over seven runs whose ``W_u`` differed by 1 % or whose arithmetic
-differed by rounding, one to four of the six edges over 0.01 deg where counted (with ``W_u`` = 20:
-0.0176--0.0227 deg over three runs; measured).  At this
-scale the loop answers sub-percent changes of the torques, or rounding, by as much as the
-criterion (the estimates' quantisation errors are drawn anew), so variants are judged
-over several runs.
+differed by rounding, one to four of the six edges over 0.01 deg where counted (with
+``W_u`` = 20: 0.0176--0.0227 deg over three runs; measured).  At this scale the loop
+answers sub-percent changes of the torques, or rounding, by as much as the criterion
+(the estimates' quantisation errors are drawn anew), so variants are judged over
+several runs.
 
 What is left is the estimate's error.  With each declared step's force replaced by the
 true step at the same sample (``micarosi_disturbance_planned_true``) the peak is 0.0104
@@ -116,11 +116,11 @@ whole run within the criterion (measured).  With the detector's estimates the pe
 pass 0.01 deg come 25--83 ms after the edge instead: the stack's answer to the
 estimate's error, a step it was not told, which the thesis's stack lets through at about
 0.007 deg per N if it scales as the untold 50 N payload's 0.34 deg does (the payload's
-estimate was 2.3 N off after its refit, its peak 0.0153 deg at 32 ms, in a run before the
-last reordering of the arithmetic).  Refits at more
-samples did not help (at each of the first two samples after the declaration: 0.0126,
-0.0171 and 0.0167 deg over three whole runs, ``W_u`` 5, 4.95 and 5.05; three samples:
-0.0158 deg; :class:`~controllers.wrench_kalman.WrenchStepDetector`), nor did fitting on
+estimate was 2.3 N off after its refit, its peak 0.0153 deg at 32 ms, in a run before
+the last reordering of the arithmetic).  Refits at more samples did not help (at each
+of the first two samples after the declaration: 0.0126, 0.0171 and 0.0167 deg over three
+whole runs, ``W_u`` 5, 4.95 and 5.05; three samples: 0.0158 deg;
+:class:`~controllers.wrench_kalman.WrenchStepDetector`), nor did fitting on
 the signature of this module's linearisation, which differs from the observer filter's
 by 0.4--2 % over 4 samples (measured); the error is the encoders' quantisation
 (:class:`~controllers.wrench_kalman.WrenchStepDetector`).  Open loop (the stack's

@@ -104,9 +104,9 @@ and re-planned on the estimate refined a sample later, the told force then follo
 the observer's estimate within 200 ms: 0.0188 deg and 1.0 mm at most, the edges at
 0.0061-0.0188 deg (four of six within 0.01 deg), 0.0152-0.0220 deg over seven runs whose
 torque weights or arithmetic differed by 1 % or by rounding (a plan takes 0.03-0.07 s, a
-re-plan 3-7 ms, not yet real time), 0.0063 deg away from the edges.  What
-is left is the estimate's error: ``micarosi_disturbance_planned_true`` replaces each
-declared step's force by the true step, at the same sample, and peaks at 0.0104 deg,
+re-plan 3-7 ms, not yet real time), 0.0063 deg away from the edges.  What is left is
+the estimate's error: ``micarosi_disturbance_planned_true`` replaces each declared
+step's force by the true step, at the same sample, and peaks at 0.0104 deg,
 every edge 6-7 ms after it as the plans predict (0.0093 and 0.0085 deg with the plans'
 torque weight 2 or 1 per N m: within the criterion), where with the detector's estimates
 (the payload's 2.3 N off after its refit) the peaks over 0.01 deg come 20-40 ms after
