@@ -101,9 +101,10 @@ turns the platform by 0.083 deg and with the plan by 0.0039 deg
 (``tests/controllers/test_transient_plan.py``); in ``micarosi_disturbance_observed``'s
 loop with the detector's estimates (``micarosi_disturbance_planned``, steps declared 3
 samples after their onset and re-planned a sample later) the peak falls from 0.140 to
-0.0152--0.0220 deg over seven runs whose ``W_u`` differed by 1 % or whose arithmetic
-differed by rounding, one to four of the six edges over 0.01 deg where counted (with
-``W_u`` = 20: 0.0176--0.0227 deg over three runs; measured).  At this scale the loop
+a median 0.019 deg, 0.012--0.029 deg over eight runs of the same robot (platform masses
+within 4e-5 of each other), two to four of the six edges over 0.01 deg (single runs
+whose ``W_u`` differed by 1 % or whose arithmetic differed by rounding: 0.0152--0.0220
+deg; with ``W_u`` = 20: 0.0176--0.0227 deg over three runs; measured).  At this scale the loop
 answers sub-percent changes of the torques, or rounding, by as much as the criterion
 (the estimates' quantisation errors are drawn anew), so variants are judged over
 several runs.

@@ -102,9 +102,11 @@ measurement less the plan's prediction while it acts, the drums' Coulomb frictio
 cancelled where the transient reverses them, steps declared 3 samples after their onset
 and re-planned on the estimate refined a sample later, the told force then following
 the observer's estimate within 200 ms: 0.0188 deg and 1.0 mm at most, the edges at
-0.0061-0.0188 deg (four of six within 0.01 deg), 0.0152-0.0220 deg over seven runs whose
-torque weights or arithmetic differed by 1 % or by rounding (a plan takes 0.03-0.07 s, a
-re-plan 3-7 ms, not yet real time), 0.0063 deg away from the edges.  What is left is
+0.0061-0.0188 deg (four of six within 0.01 deg); over eight runs of the same robot
+(platform masses within 4e-5 of each other: ``cdpr sweep micarosi_disturbance_planned
+--random robot.platform.mass=2.5999:2.6001 --samples 8``) the peak's median was 0.019
+deg, its range 0.012-0.029 deg, two to four of the six edges over 0.01 deg (a plan takes
+0.03-0.07 s, a re-plan 3-7 ms, not yet real time), 0.0063 deg away from the edges.  What is left is
 the estimate's error: ``micarosi_disturbance_planned_true`` replaces each declared
 step's force by the true step, at the same sample, and peaks at 0.0104 deg,
 every edge 6-7 ms after it as the plans predict (0.0093 and 0.0085 deg with the plans'
@@ -120,7 +122,8 @@ The encoders simulated here resolve 2^20 counts per revolution; the MiCaRoSi's m
 (AM8033-0E21, OCT feedback) resolve 18 bit (:data:`MOTOR_COUNTS_PER_REV`).  Away from the
 steps this does not matter (0.0063 deg at either), but the step estimates are what the
 planned loop lacks, and with the motors' resolution ``micarosi_disturbance_planned_18bit``
-peaks at 0.025-0.082 deg over five runs (0.0152-0.0220 at 2^20), where this scenario's
+peaks at a median 0.040 deg over eight runs of the same robot, 0.018-0.081 deg, four to
+six of the edges over 0.01 deg (2^20: 0.019, 0.012-0.029 deg), where this scenario's
 figures, and those of the studies built on it, were measured at 2^20."""
 
 from __future__ import annotations
@@ -348,9 +351,13 @@ def run_planned(
     (the longest 0.07 s, one-time set-up included) and six re-plans (within 7 ms), no false
     alarm, tensions 9.6-145 N, 0.0063 deg away from the edges, 47 s here.  Single runs are
     draws: the estimates' quantisation errors come out anew with any change of the
-    arithmetic, and over seven runs whose torque weights differed by 1 % or whose
-    arithmetic differed by rounding (the plant's orientation difference, the programme's
-    order) the peak was 0.0152-0.0220 deg, one to four edges over 0.01 deg where counted
+    arithmetic or the robot, however small.  Over eight runs whose platform masses differed
+    by at most 4e-5 of it (``cdpr sweep micarosi_disturbance_planned --random
+    robot.platform.mass=2.5999:2.6001 --samples 8``, 225 s on two workers) the peak was
+    0.0118, 0.0164, 0.0168, 0.0178, 0.0203, 0.0224, 0.0232 and 0.0286 deg (median 0.019),
+    two to four edges over 0.01 deg, no false alarm, tensions 8.9-146 N, at most 0.0082 deg
+    away from the edges; earlier single runs whose torque weights differed by 1 % or whose
+    arithmetic differed by rounding gave 0.0152-0.0220 deg
     (:mod:`controllers.transient_plan`).  The peaks 20-40 ms after an edge are the stack's
     answer to the estimate's error: with the true steps (:func:`run_planned_true`) every
     edge peaks 6-7 ms after it, at 0.0104 deg at most."""
@@ -399,9 +406,12 @@ def run_planned_18bit(
     at 2^20).  With the true steps at 18 bit (``_run(..., true_steps=True,
     counts_per_rev=2**18)``) 0.0104 deg, as at 2^20 (0.0174 deg in a run where the
     payload's end was declared only 4 samples after it).  The run's peak is a draw of the
-    estimates' quantisation errors as much as the design's: over five runs whose
-    arithmetic differed by rounding or whose torque weight was 4.95 or 5.05 per N m it
-    was 0.025-0.082 deg (0.046, 0.048, 0.025; 0.045 and 0.082), and refitting each step at
+    estimates' quantisation errors as much as the design's: over eight runs whose platform
+    masses differed by at most 4e-5 of it (``cdpr sweep micarosi_disturbance_planned_18bit
+    --random robot.platform.mass=2.5999:2.6001 --samples 8``) it was 0.0175, 0.0269,
+    0.0287, 0.0359, 0.0446, 0.0573, 0.0659 and 0.0807 deg (median 0.040; 2^20: 0.019),
+    four to six edges over 0.01 deg, no false alarm, tensions 8.4-145 N; single runs whose
+    torque weight was 4.95 or 5.05 per N m gave 0.045 and 0.082 deg, and refitting each step at
     each of the first 4 samples after its declaration (:data:`PLANNED_REFINE` 4, where at
     2^20 more refits did not help) gave 0.012, 0.018 and 0.040 deg at 5, 4.95 and 5.05
     (refine 2: 0.027, refine 8: 0.061 deg at 5; measured, one run each)."""
