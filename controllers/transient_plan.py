@@ -118,10 +118,12 @@ pass 0.01 deg come 25--83 ms after the edge instead: the stack's answer to the
 estimate's error, a step it was not told, which the thesis's stack lets through at about
 0.007 deg per N if it scales as the untold 50 N payload's 0.34 deg does (the payload's
 estimate was 2.3 N off after its refit, its peak 0.0153 deg at 32 ms, in a run before
-the last reordering of the arithmetic).  Refits at more samples did not help (at each
-of the first two samples after the declaration: 0.0126, 0.0171 and 0.0167 deg over three
-whole runs, ``W_u`` 5, 4.95 and 5.05; three samples: 0.0158 deg;
-:class:`~controllers.wrench_kalman.WrenchStepDetector`), nor did fitting on
+the last reordering of the arithmetic).  Refits at more samples did not help in single
+runs (at each of the first two samples after the declaration: 0.0126, 0.0171 and 0.0167
+deg over three whole runs, ``W_u`` 5, 4.95 and 5.05; three samples: 0.0158 deg;
+:class:`~controllers.wrench_kalman.WrenchStepDetector`), but over eight runs of the same
+robot refits at each of the first four lowered the mean peak from 0.0197 to 0.0158 deg
+(``scenarios.micarosi_disturbance.PLANNED_REFINE``); nor did fitting on
 the signature of this module's linearisation, which differs from the observer filter's
 by 0.4--2 % over 4 samples (measured); the error is the encoders' quantisation
 (:class:`~controllers.wrench_kalman.WrenchStepDetector`).  Open loop (the stack's

@@ -451,14 +451,16 @@ class WrenchStepDetector:
     the signature of the force the observer had taken in when it came added back: the jumps
     took it in), and the difference is taken in and told at once (``refined``); in
     ``micarosi_disturbance_planned`` one sample later the six edges' errors fell from
-    1.7--10.3 to 2.4--3.3 N (measured).  Later refits gain little (the payload, -50 N:
-    (2.6, 3.5, -48.6) N declared at 3 samples, then (0.8, 1.5, -48.5), (0.6, 1.4, -48.8),
-    (0.2, 1.6, -49.3) N; measured): the innovations' share of a step shrinks as the filter
-    takes it in, and the encoders' quantisation sets what is left, 0.4 N per axis (one
-    standard deviation of the fit) from 3 samples on.  It, not the model's mismatch, is
-    the error: with the simulated encoders at 2^30 counts per revolution (the observer
-    unchanged) the payload's refit was within 0.08--0.15 N, at 2^20 1.1--1.5 N (10 s
-    excerpts at 6.3 and 8.9 s; measured).
+    1.7--10.3 to 2.4--3.3 N (measured).  Later refits gain little on one step (the
+    payload, -50 N: (2.6, 3.5, -48.6) N declared at 3 samples, then (0.8, 1.5, -48.5),
+    (0.6, 1.4, -48.8), (0.2, 1.6, -49.3) N; measured; over whole runs refits at each of the
+    first four samples did lower the peaks:
+    :data:`scenarios.micarosi_disturbance.PLANNED_REFINE`): the innovations' share of a
+    step shrinks as the filter takes it in, and the encoders' quantisation sets what is
+    left, 0.4 N per axis (one standard deviation of the fit) from 3 samples on.  It, not
+    the model's mismatch, is the error: with the simulated encoders at 2^30 counts per
+    revolution (the observer unchanged) the payload's refit was within 0.08--0.15 N, at
+    2^20 1.1--1.5 N (10 s excerpts at 6.3 and 8.9 s; measured).
 
     Measured on ``micarosi_disturbance_observed``'s 160 s: the six steps (the payload on and
     off, each push on and off) were declared 2 or 3 ms after their onset within 2--14 N of

@@ -411,10 +411,10 @@ def run_planned_18bit(
     --random robot.platform.mass=2.5999:2.6001 --samples 8``) it was 0.0175, 0.0269,
     0.0287, 0.0359, 0.0446, 0.0573, 0.0659 and 0.0807 deg (median 0.040; 2^20: 0.019),
     four to six edges over 0.01 deg, no false alarm, tensions 8.4-145 N; single runs whose
-    torque weight was 4.95 or 5.05 per N m gave 0.045 and 0.082 deg, and refitting each step at
-    each of the first 4 samples after its declaration (:data:`PLANNED_REFINE` 4, where at
-    2^20 more refits did not help) gave 0.012, 0.018 and 0.040 deg at 5, 4.95 and 5.05
-    (refine 2: 0.027, refine 8: 0.061 deg at 5; measured, one run each)."""
+    torque weight was 4.95 or 5.05 per N m gave 0.045 and 0.082 deg.  Refitting each step
+    at each of the first 4 samples after its declaration (:data:`PLANNED_REFINE` 4) halved
+    the median over the same eight robots, to 0.018 deg (0.015-0.068; refine 2 and 8 in
+    single runs: 0.027 and 0.061 deg; measured)."""
     return _run(
         robot, seed, out, drive, known=False, observed=True, planned=True, counts_per_rev=MOTOR_COUNTS_PER_REV
     )
@@ -431,7 +431,13 @@ PLANNED_SHORTEST = 3
 
 #: Samples after a declaration at which ``micarosi_disturbance_planned``'s detector estimates
 #: the step again (:class:`WrenchStepDetector`'s ``refine``) and the transient is re-planned
-#: on it (:meth:`StepTransientPlanner.plan` with ``previous``).
+#: on it (:meth:`StepTransientPlanner.plan` with ``previous``).  4 looks better: over the
+#: eight robots of the sweep in :func:`run_planned` (platform masses within 4e-5) the mean
+#: peak fell from 0.0197 to 0.0158 deg at 2^20 (median 0.019 to 0.016, lower in 5 of the 8
+#: runs, 0.0102-0.0215 deg) and from 0.0447 to 0.0247 deg with the motors' 18 bit (median
+#: 0.040 to 0.018, lower in 7 of 8; measured with this constant set to 4, the same
+#: masses).  Not yet the default: single runs had said otherwise, and eight runs at 2^20
+#: are few for a 20 % difference.
 PLANNED_REFINE = 1
 
 #: How fast ``micarosi_disturbance_planned``'s told force follows the observer's estimate
