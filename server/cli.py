@@ -530,8 +530,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # run as ``python -m server.cli``: through the imported module, so that the errors the
-    # subcommands raise (``server.cli.UsageError``) are the classes ``main`` catches
-    from server.cli import main as _main
-
-    sys.exit(_main())
+    sys.exit(main())

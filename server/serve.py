@@ -154,7 +154,6 @@ def run_service(args: argparse.Namespace, out: Any = None) -> int:
     try:  # first, before anything is built: a second service on the same port is refused
         sock = bind(args.host, args.port)
     except OSError as e:
-
         busy = e.errno == errno.EADDRINUSE
         why = "is in use (another `cdpr serve`?)" if busy else f"cannot be bound: {e.strerror}"
         raise UsageError(f"--port: {args.host}:{args.port} {why}; stop it or pass another --port") from None
