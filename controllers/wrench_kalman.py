@@ -561,10 +561,9 @@ class WrenchStepDetector:
             assert best is not None
             energy, L, f = best
             if L >= self.shortest and energy > self.statistic and math.sqrt(float(f @ f)) > self.on:
-                obs.jump(f, L)
-                self._level = self._level + f
+                self._taken = np.zeros(3)  # a new step: nothing of it taken in yet
+                self._take(f, L)
                 self.steps.append((self._cycle, L, f))
-                self._taken = f
                 if self.refine > 0:
                     self._onset, self._after = self._history[-L:], []
                 self._history = []
