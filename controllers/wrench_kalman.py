@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -246,6 +247,19 @@ class WrenchKalmanFilter:
         self._z = self.F @ self._z + self.G @ u
 
 
+@dataclass
+class _Cycle:
+    """One cycle of :class:`ModelWrenchObserver` as :meth:`~ModelWrenchObserver.replay` needs it:
+    the model, torque path and wrench before the correction, the sample, the command."""
+
+    plant: Plant
+    channel: CommandChannel
+    wrench: FloatArray
+    pending: FloatArray
+    angles: FloatArray
+    command: FloatArray | None = None
+
+
 class ModelWrenchObserver:
     """The gains of :class:`WrenchKalmanFilter` s run about a nonlinear model of the robot
     (a constant-gain extended Kalman filter, scheduled by pose); see the module docstring.
@@ -303,6 +317,60 @@ class ModelWrenchObserver:
         #: (m,) rad, the innovation of the last :meth:`correct` (zero when it skipped a sample)
         self.innovation = np.zeros(self.plant.params.m)
         self._signatures: dict[tuple[int, int], tuple[FloatArray, FloatArray, FloatArray]] = {}
+        self._history: deque[_Cycle] | None = None  # kept for replay (keep_history)
+
+    def keep_history(self, cycles: int) -> None:
+        """Keep the model's state, the sample and the command of the last ``cycles`` cycles,
+        for :meth:`replay` (0: none, the default): a probe copy of the model
+        (:meth:`cdpr.plant.Plant.probe_copy`) and of the torque path each cycle."""
+        if cycles < 0:
+            raise ValueError(f"cycles must be >= 0, got {cycles}")
+        self._history = deque(self._history or (), maxlen=cycles) if cycles else None
+
+    def replay(self, samples: int, force: npt.ArrayLike, commit: bool = False) -> FloatArray:
+        """Run the model again over the last ``samples`` samples (the newest, this cycle's,
+        included) as if a force step ``force`` (3,) N had acted from the period before the
+        first of them, the onset of :meth:`WrenchKalmanFilter.step_signature`: the same
+        corrections and commands, the step in the wrench estimate and in the model's
+        wrench effect.  Returns the innovations (samples, m) rad it gives: the nonlinear
+        counterpart of ``nu - S f`` of the step's linear signature, which misses what the
+        model does not answer linearly (a drum the step reverses meets its Coulomb friction
+        of the other sign).  With ``commit`` the observer keeps the replayed state, as
+        Willsky & Jones's update after a detected jump (:meth:`jump`) does linearly, and
+        the cycles since the onset as replayed, the onset's own as it was (before the
+        step): a later replay from there again takes ``force`` as the whole step;
+        otherwise the observer is left as it was.  Needs :meth:`keep_history` of
+        ``samples`` or more; call it between :meth:`correct` and :meth:`predict`."""
+        hist = self._history
+        if hist is None or not 1 <= samples <= len(hist):
+            kept = 0 if hist is None else len(hist)
+            raise ValueError(f"samples must be within 1 and the {kept} cycles kept (keep_history): {samples}")
+        f = np.asarray(force, dtype=float)
+        if f.shape != (3,) or not np.all(np.isfinite(f)):
+            raise ValueError(f"force must be a finite (3,) force (N), got {force!r}")
+        if hist[-1].command is not None:
+            raise ValueError("replay between correct and predict: the last cycle's command is already in")
+        entries = list(hist)[-samples:]
+        saved = self.plant, self._channel, self._w, self._pending, self.active, self.innovation
+        start = entries[0]
+        self.plant, self._channel = start.plant.probe_copy(), copy.deepcopy(start.channel)
+        self._w, self._pending = start.wrench.copy(), start.pending.copy()
+        self._w[:3] += f
+        self._pending[:3] += f
+        self._history = deque(list(hist)[: len(hist) - samples], maxlen=hist.maxlen)
+        nu = np.empty((samples, self.plant.params.m))
+        for i, e in enumerate(entries):
+            self.correct(e.angles)
+            nu[i] = self.innovation
+            if i < samples - 1:
+                assert e.command is not None
+                self.predict(e.command)
+        if commit:  # the onset's cycle as it was: a later replay from it again takes the whole step
+            self._history[len(self._history) - samples] = start
+        else:
+            self.plant, self._channel, self._w, self._pending, self.active, self.innovation = saved
+            self._history = hist
+        return nu
 
     def signature(self, samples: int) -> tuple[FloatArray, FloatArray, FloatArray]:
         """:meth:`WrenchKalmanFilter.step_signature` of the filter in use (cached)."""
@@ -344,6 +412,9 @@ class ModelWrenchObserver:
         m = self.plant.params.m
         if y.shape != (m,):
             raise ValueError(f"angles must be ({m},) rad, got shape {y.shape}")
+        if self._history is not None:
+            model, channel = self.plant.probe_copy(), copy.deepcopy(self._channel)
+            self._history.append(_Cycle(model, channel, self._w.copy(), self._pending.copy(), y.copy()))
         position, theta = self.plant.position_and_angles
         d = self.poses[:, :3] - position
         j = self.active = int(np.argmin(np.einsum("ij,ij->i", d, d)))
@@ -367,6 +438,8 @@ class ModelWrenchObserver:
         m = self.plant.params.m
         if u.shape != (m,) or not math.isfinite(float(u @ u)):
             raise ValueError(f"torque must be a finite ({m},) array (N m), got {torque!r}")
+        if self._history:
+            self._history[-1].command = u.copy()
         self.plant.step(self._channel(u), duration=self._T)
         self._pending = self._w.copy()
 
@@ -406,6 +479,11 @@ def scheduled_observer(
     model = Plant(robot.replace(effects={**elastic, "friction": friction}), pose=P[start], tensions=Tn[start])
     return ModelWrenchObserver(filters, P, model, dead_time, lag)
 
+
+#: At most this many replays of the observer's model per refit (:meth:`WrenchStepDetector._replay_fit`).
+REPLAY_ITERATIONS = 3
+#: A replayed refit stops when the chord step is below this (N).
+REPLAY_TOLERANCE = 0.01
 
 #: :class:`WrenchStepDetector`'s default noise floor (rad of motor angle per encoder):
 #: 5 counts of a 2^20 encoder, 2.5 times the quiet innovations on the MiCaRoSi's circle.
@@ -462,6 +540,26 @@ class WrenchStepDetector:
     revolution (the observer unchanged) the payload's refit was within 0.08--0.15 N, at
     2^20 1.1--1.5 N (10 s excerpts at 6.3 and 8.9 s; measured).
 
+    With ``replay`` the refits are nonlinear: the observer's model is run again from the
+    onset with the step (:meth:`ModelWrenchObserver.replay`), the force that leaves the
+    least innovation energy is found by a chord iteration from the linear fit (``f +=
+    S^+ nu(f)``, at most :data:`REPLAY_ITERATIONS` replays of the ``L + n`` samples) and the
+    observer keeps that replay instead of the linear jump.  A step reverses drums, and the
+    model meets their Coulomb friction of the other sign, which the linear signature
+    lacks: in ``micarosi_disturbance_planned`` (refine 4) the payload's removal was
+    refitted 2.0--5.0 N off along x in each of eight runs; in one of them 2.6 N off with the
+    plant's stiction removed and its encoders at 2^30 counts, 0.1 N with no Coulomb
+    friction either, and replayed 0.3 N (all measured).  With the stiction, which the
+    model lacks, the replayed refits are not better at every step: over the eight runs the
+    median error at the payload's removal fell from 2.9 to 2.4 N (the sign along x no
+    longer the same), at the +100 N push's end it rose from 1.5 to 2.7 N; the peaks fell
+    (:data:`scenarios.micarosi_disturbance.PLANNED_REPLAY`).  A refit then costs up to
+    four replays of at most ``longest + refine`` periods of the model, and the observer
+    keeps that many cycles (:meth:`ModelWrenchObserver.keep_history`): a cycle with a
+    refit took 1.8 ms (median; p99 4.0 ms), beyond the 1 ms period, as the planner's
+    plans are, and the kept cycles add about 30 us to every other
+    (``benchmarks/wrench_observer.py --planned``; measured).
+
     Measured on ``micarosi_disturbance_observed``'s 160 s: the six steps (the payload on and
     off, each push on and off) were declared 2 or 3 ms after their onset within 2--14 N of
     the true force, and nothing else was; energies 5.2--18.6.
@@ -471,7 +569,7 @@ class WrenchStepDetector:
         self, observer: ModelWrenchObserver, on: float = 25.0, statistic: float = 4.0,
         floor: float = DETECTOR_FLOOR,
         shortest: int = 2, longest: int = 4, refractory: int = 100, tracking: float = 0.05,
-        deadband: float = 15.0, refine: int = 0,
+        deadband: float = 15.0, refine: int = 0, replay: bool = False,
     ) -> None:  # fmt: skip
         if not (math.isfinite(on) and on > 0 and math.isfinite(statistic) and statistic > 0):
             raise ValueError(f"on (N) and statistic must be finite and > 0, got {on}, {statistic}")
@@ -491,6 +589,11 @@ class WrenchStepDetector:
             # a re-estimate is due before the next declaration can be made
             raise ValueError(f"refine must be >= 0 and below the refractory ({refractory}), got {refine}")
         self.refine = refine
+        if replay and refine == 0:
+            raise ValueError("replay refits the declared steps: it needs refine > 0")
+        self.replay = replay
+        if replay:
+            observer.keep_history(longest + refine)
         self._scale = observer.plant.params.m * floor**2
         self._history: list[FloatArray] = []
         self._level = np.zeros(3)
@@ -527,10 +630,35 @@ class WrenchStepDetector:
         m = obs.plant.params.m
         back = [nu + S[(L + i) * m : (L + i + 1) * m] @ f for i, (nu, f) in enumerate(after)]
         whole = S_pinv @ np.concatenate([*self._onset, *back])
-        self._take(whole, L + n)
+        if self.replay:
+            whole = self._replay_fit(L + n, whole, S_pinv)
+            obs.replay(L + n, whole, commit=True)  # the observer as if it had known the step
+            self._level = self._level + (whole - self._taken)
+            self._taken = whole
+        else:
+            self._take(whole, L + n)
         self.refined.append((self._cycle, L + n, whole))
         if n >= self.refine:
             self._after = None
+
+    def _replay_fit(self, samples: int, force: FloatArray, S_pinv: FloatArray) -> FloatArray:
+        """The step (3,) N that leaves the least innovation energy over the last ``samples``
+        samples when the observer's model is replayed with it from the onset
+        (:meth:`ModelWrenchObserver.replay`), from the linear fit ``force``: a chord
+        iteration, ``f += S^+ nu(f)`` with the linear signature's pseudo-inverse ``S_pinv``,
+        at most :data:`REPLAY_ITERATIONS` replays, the best kept."""
+        best_energy, best = math.inf, force
+        f = force
+        for _ in range(REPLAY_ITERATIONS):
+            nu = self.observer.replay(samples, f).ravel()
+            energy = float(nu @ nu)
+            if energy < best_energy:
+                best_energy, best = energy, f
+            step = S_pinv @ nu
+            if float(step @ step) < REPLAY_TOLERANCE**2:
+                break
+            f = f + step
+        return best
 
     def _take(self, force: FloatArray, samples: int) -> None:
         """The last step is now ``force`` (3,) N, ``samples`` after its onset: the observer

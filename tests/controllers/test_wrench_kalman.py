@@ -4,6 +4,7 @@ and the step detector that decides what the stack is told."""
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -15,6 +16,7 @@ from cdpr.plant import CommandChannel, Plant
 from cdpr.signals import AxisMode, Command
 from controllers.stack import Stack
 from controllers.wrench_kalman import (
+    ModelWrenchObserver,
     WrenchKalmanFilter,
     WrenchKalmanNoise,
     WrenchStepDetector,
@@ -190,6 +192,111 @@ def test_bad_samples_and_commands(start: tuple[np.ndarray, np.ndarray, PeriodMod
         WrenchKalmanNoise(motor_torque=0.0)
     with pytest.raises(ValueError, match="encoder"):
         WrenchKalmanNoise(encoder=math.nan)
+
+
+def _quiet_circle(cycles: int, kept: int) -> tuple[ModelWrenchObserver, np.ndarray]:
+    """The observer on the circle under the stack (no wrench), keeping ``kept`` cycles, stopped
+    after the correction of the last of ``cycles``; and the innovations (cycles, m) it had."""
+    drive, stack = circle_loop(ROBOT, {"events": []}, 0)
+    obs = circle_observer(ROBOT, stack)
+    obs.keep_history(kept)
+    nus = []
+    for k in range(cycles):
+        meas = drive.read()
+        obs.correct(meas.motor_angles)
+        nus.append(obs.innovation.copy())
+        if k < cycles - 1:
+            o = stack.update(meas, circle(k * DT))
+            drive.write(o.command)
+            obs.predict(o.command.setpoints)
+    return obs, np.array(nus)
+
+
+def test_a_replay_repeats_the_observer_and_takes_a_step_in_from_its_onset() -> None:
+    """``replay`` runs the model again over the kept cycles: with no step it gives the same
+    innovations to the bit and leaves the observer as it was; with a step its innovations
+    differ from the step-free ones by the linear signature's ``-S f`` within 2 %
+    (1.2 % measured: the signature is the design pose's, the model moves on the circle);
+    committed, the observer keeps the replayed state, and the onset's cycle stays as it was,
+    so a second replay over the same samples with the same step gives the same innovations."""
+    obs, nus = _quiet_circle(300, 5)
+    w0, pose0 = obs.wrench, obs.plant.state.pose.copy()
+    np.testing.assert_array_equal(obs.replay(5, np.zeros(3)), nus[-5:])
+    np.testing.assert_array_equal(obs.wrench, w0)
+    np.testing.assert_array_equal(obs.plant.state.pose, pose0)
+    S = obs.signature(3)[0]
+    quiet = obs.replay(3, np.zeros(3))
+    for f in ([-100.0, 0.0, 0.0], [0.0, 0.0, -50.0], [30.0, -20.0, 10.0]):
+        moved = obs.replay(3, np.array(f)) - quiet
+        assert np.linalg.norm(moved + S @ f) < 0.02 * np.linalg.norm(S @ f)
+    f = np.array([-100.0, 0.0, 0.0])
+    committed = obs.replay(3, f, commit=True)
+    assert obs.wrench[0] < -10.0  # the step taken in (corrected since: no push was there)
+    assert not np.array_equal(obs.plant.state.pose, pose0)
+    np.testing.assert_array_equal(obs.replay(3, f), committed)
+    np.testing.assert_array_equal(obs.replay(3, np.zeros(3)), quiet)
+
+
+def test_a_replay_refuses_what_it_cannot_run() -> None:
+    """Without kept cycles, beyond them, with a force that is not a finite (3,) vector, or
+    after the cycle's command is in, ``replay`` refuses and names why."""
+    obs, _ = _quiet_circle(4, 3)
+    with pytest.raises(ValueError, match="3 cycles kept"):
+        obs.replay(4, np.zeros(3))
+    with pytest.raises(ValueError, match="within 1"):
+        obs.replay(0, np.zeros(3))
+    with pytest.raises(ValueError, match="finite"):
+        obs.replay(2, [math.nan, 0.0, 0.0])
+    with pytest.raises(ValueError, match="finite"):
+        obs.replay(2, [1.0, 0.0])
+    obs.predict(obs.torque)
+    with pytest.raises(ValueError, match="between correct and predict"):
+        obs.replay(2, np.zeros(3))
+    with pytest.raises(ValueError, match="cycles must be >= 0"):
+        obs.keep_history(-1)
+    obs.keep_history(0)
+    with pytest.raises(ValueError, match="0 cycles kept"):
+        obs.replay(1, np.zeros(3))
+
+
+def _twin_refits(force: np.ndarray, replay: bool) -> WrenchStepDetector:
+    """The detector (refine 4) on samples of a twin of its own observer's model, at rest at
+    the circle's start under the holding torques, with a step of ``force`` (3,) N from
+    cycle 10: the model and the truth differ by the step alone."""
+    stack = Stack(controller_robot(ROBOT), gains(DT))
+    stack.reset(circle(0.0).pose)
+    obs = circle_observer(ROBOT, stack)
+    det = WrenchStepDetector(obs, refractory=20, refine=4, replay=replay, shortest=3)
+    truth = copy.deepcopy(obs)
+    hold = obs.plant.hold_torques.copy()
+    for k in range(20):
+        if k == 10:
+            truth._w[:3] += force  # the step acts from the period before sample 10
+            truth._pending[:3] += force
+        truth.correct(np.full(ROBOT.m, math.nan))  # no correction: only the step's own effect
+        angles = truth.plant.position_and_angles[1].copy()
+        truth.predict(hold)
+        obs.correct(angles)
+        det()
+        obs.predict(hold)
+    return det
+
+
+def test_replayed_refits_take_the_drums_coulomb_friction_in() -> None:
+    """A -100 N push on the platform at rest sets the drums moving against their Coulomb
+    friction, which the linear signature lacks: on samples of the observer's own model
+    with the step, the linear refits stay 4.1 N off (measured), the replayed ones
+    (``replay=True``) find the step to the newton's thousandth, the same declaration
+    before them."""
+    force = np.array([-100.0, 0.0, 0.0])
+    linear, replayed = _twin_refits(force, False), _twin_refits(force, True)
+    assert [s[:2] for s in linear.steps] == [s[:2] for s in replayed.steps] == [(12, 3)]
+    assert len(linear.refined) == len(replayed.refined) == 4
+    assert np.linalg.norm(linear.refined[-1][2] - force) > 2.0
+    for _, _, f in replayed.refined:
+        assert np.linalg.norm(f - force) < 1e-3
+    with pytest.raises(ValueError, match="refine > 0"):
+        WrenchStepDetector(replayed.observer, replay=True)
 
 
 def test_step_detector_re_estimates_a_declared_step_on_the_samples_since(start) -> None:
