@@ -100,11 +100,16 @@ On the -100 N push at 2 s on the circle, the true force told 2 ms late, the stac
 turns the platform by 0.083 deg and with the plan by 0.0039 deg
 (``tests/controllers/test_transient_plan.py``); in ``micarosi_disturbance_observed``'s
 loop with the detector's estimates (``micarosi_disturbance_planned``, steps declared 3
-samples after their onset and re-planned a sample later) the peak falls from 0.140 to
-a median 0.019 deg, 0.012--0.029 deg over eight runs of the same robot (platform masses
-within 4e-5 of each other), two to four of the six edges over 0.01 deg (single runs
-whose ``W_u`` differed by 1 % or whose arithmetic differed by rounding: 0.0152--0.0220
-deg; with ``W_u`` = 20: 0.0176--0.0227 deg over three runs; measured).  At this scale the loop
+samples after their onset and, as designed until then, re-planned a sample later) the
+peak falls from 0.140 to a median 0.019 deg, 0.012--0.029 deg over eight runs of the same
+robot (platform masses within 4e-5 of each other), two to four of the six edges over 0.01
+deg; re-planned at each of the four samples after, on refits that replay the observer's
+model (``scenarios.micarosi_disturbance.PLANNED_REPLAY``), a median 0.0125 deg over
+sixteen such runs, 0.0103--0.0185 deg, and with ``W_u`` = 2 no lower (median 0.0127
+deg over eight of them against 0.0117, though two of the eight within 0.01 deg; single
+runs of the earlier design whose ``W_u`` differed by 1 % or whose arithmetic differed by
+rounding: 0.0152--0.0220 deg; with ``W_u`` = 20: 0.0176--0.0227 deg over three runs;
+all measured).  At this scale the loop
 answers sub-percent changes of the torques, or rounding, by as much as the criterion
 (the estimates' quantisation errors are drawn anew), so variants are judged over
 several runs.
@@ -121,12 +126,15 @@ estimate was 2.3 N off after its refit, its peak 0.0153 deg at 32 ms, in a run b
 the last reordering of the arithmetic).  Refits at more samples did not help in single
 runs (at each of the first two samples after the declaration: 0.0126, 0.0171 and 0.0167
 deg over three whole runs, ``W_u`` 5, 4.95 and 5.05; three samples: 0.0158 deg;
-:class:`~controllers.wrench_kalman.WrenchStepDetector`), but over eight runs of the same
-robot refits at each of the first four lowered the mean peak from 0.0197 to 0.0158 deg
-(``scenarios.micarosi_disturbance.PLANNED_REFINE``); nor did fitting on
-the signature of this module's linearisation, which differs from the observer filter's
-by 0.4--2 % over 4 samples (measured); the error is the encoders' quantisation
-(:class:`~controllers.wrench_kalman.WrenchStepDetector`).  Open loop (the stack's
+:class:`~controllers.wrench_kalman.WrenchStepDetector`), but over sixteen runs of the
+same robot refits at each of the first four lowered the mean peak from 0.0197 to 0.0152
+deg (``scenarios.micarosi_disturbance.PLANNED_REFINE``).  Fitting on the signature of
+this module's linearisation, which differs from the observer filter's by 0.4--2 % over 4
+samples, did not help either; what the linear signature misses is the drums' Coulomb
+friction where the step reverses them, which replaying the observer's model takes in
+(``scenarios.micarosi_disturbance.PLANNED_REPLAY``), and the rest is the encoders'
+quantisation and the stiction the model lacks
+(:class:`~controllers.wrench_kalman.WrenchStepDetector`; measured).  Open loop (the stack's
 commands of a run without the step replayed, plus the static answer and the plan), at
 8.9 s on the circle under the -100 N push, the robot stays within 0.0016 deg of the
 prediction after 24 ms and 0.0018 deg after 48 ms, with the replayed static answer

@@ -100,13 +100,14 @@ step, a torque transient planned on the observer's model linearised where the ro
 QP with tension bounds (:mod:`controllers.transient_plan`), the stack handed the
 measurement less the plan's prediction while it acts, the drums' Coulomb friction
 cancelled where the transient reverses them, steps declared 3 samples after their onset
-and re-planned on the estimate refined a sample later, the told force then following
-the observer's estimate within 200 ms: 0.0188 deg and 1.0 mm at most, the edges at
-0.0061-0.0188 deg (four of six within 0.01 deg); over eight runs of the same robot
-(platform masses within 4e-5 of each other: ``cdpr sweep micarosi_disturbance_planned
---random robot.platform.mass=2.5999:2.6001 --samples 8``) the peak's median was 0.019
-deg, its range 0.012-0.029 deg, two to four of the six edges over 0.01 deg (a plan takes
-0.03-0.07 s, a re-plan 3-7 ms, not yet real time), 0.0063 deg away from the edges.  What is left is
+and re-planned on the estimate refined at each of the 4 samples after (the observer's
+model replayed with the step), the told force then following the observer's estimate
+within 200 ms: over sixteen runs of the same robot (platform masses within 4e-5 of each
+other: ``cdpr sweep micarosi_disturbance_planned --random
+robot.platform.mass=2.5999:2.6001 --samples 16``) the peak's median was 0.0125 deg, its
+range 0.0103-0.0185 deg, one to four of the six edges over 0.01 deg, 1.0 mm at most (a
+plan takes 0.03-0.07 s, a re-plan 3-7 ms, not yet real time), 0.0063 deg away from the
+edges (with one linear refit a sample after the declaration: median 0.0195 deg).  What is left is
 the estimate's error: ``micarosi_disturbance_planned_true`` replaces each declared
 step's force by the true step, at the same sample, and peaks at 0.0104 deg,
 every edge 6-7 ms after it as the plans predict (0.0093 and 0.0085 deg with the plans'
@@ -122,8 +123,8 @@ The encoders simulated here resolve 2^20 counts per revolution; the MiCaRoSi's m
 (AM8033-0E21, OCT feedback) resolve 18 bit (:data:`MOTOR_COUNTS_PER_REV`).  Away from the
 steps this does not matter (0.0063 deg at either), but the step estimates are what the
 planned loop lacks, and with the motors' resolution ``micarosi_disturbance_planned_18bit``
-peaks at a median 0.040 deg over eight runs of the same robot, 0.018-0.081 deg, four to
-six of the edges over 0.01 deg (2^20: 0.019, 0.012-0.029 deg), where this scenario's
+peaks at a median 0.027 deg over sixteen runs of the same robot, 0.011-0.061 deg, two to
+six of the edges over 0.01 deg (2^20: 0.0125, 0.0103-0.0185 deg), where this scenario's
 figures, and those of the studies built on it, were measured at 2^20."""
 
 from __future__ import annotations
@@ -342,25 +343,25 @@ def run_planned(
     one acting; none here, the events are seconds apart); steps are declared 3 samples
     after their onset (:data:`PLANNED_SHORTEST`).  ``max_orient_error_fk_deg`` is here the
     pose the stack is handed (the measurement less the plan's prediction), not the forward
-    kinematics of the encoders.  Each declared step is estimated again a sample later and re-planned on
-    (:data:`PLANNED_REFINE`; ``replans``).  ``event{i}_{start,end}_peak_after_ms`` say when
-    after each edge its peak came.  Measured: 0.0188 deg and 1.0 mm at most (0.140 deg and
-    1.5 mm observed without plans), the six edges at 0.0153, 0.0188 (payload on, off),
-    0.0061, 0.0076 (-100 N), 0.0133, 0.0075 deg (+100 N; observed: 0.140, 0.107, 0.050,
-    0.107, 0.091, 0.084), the peaks 32, 28, 28, 7, 30 and 22 ms after the edges, six plans
-    (the longest 0.07 s, one-time set-up included) and six re-plans (within 7 ms), no false
-    alarm, tensions 9.6-145 N, 0.0063 deg away from the edges, 47 s here.  Single runs are
-    draws: the estimates' quantisation errors come out anew with any change of the
-    arithmetic or the robot, however small.  Over eight runs whose platform masses differed
-    by at most 4e-5 of it (``cdpr sweep micarosi_disturbance_planned --random
-    robot.platform.mass=2.5999:2.6001 --samples 8``, 225 s on two workers) the peak was
-    0.0118, 0.0164, 0.0168, 0.0178, 0.0203, 0.0224, 0.0232 and 0.0286 deg (median 0.019),
-    two to four edges over 0.01 deg, no false alarm, tensions 8.9-146 N, at most 0.0082 deg
-    away from the edges; earlier single runs whose torque weights differed by 1 % or whose
-    arithmetic differed by rounding gave 0.0152-0.0220 deg
-    (:mod:`controllers.transient_plan`).  The peaks 20-40 ms after an edge are the stack's
-    answer to the estimate's error: with the true steps (:func:`run_planned_true`) every
-    edge peaks 6-7 ms after it, at 0.0104 deg at most."""
+    kinematics of the encoders.  Each declared step is estimated again at each of the
+    :data:`PLANNED_REFINE` samples after its declaration, the observer's model replayed with
+    it (:data:`PLANNED_REPLAY`), and re-planned on (``replans``).
+    ``event{i}_{start,end}_peak_after_ms`` say when after each edge its peak came.
+    Measured: 0.0164 deg and 1.0 mm at most (0.140 deg and 1.5 mm observed without plans),
+    the six edges at 0.0127, 0.0164 (payload on, off), 0.0076, 0.0069 (-100 N), 0.0085,
+    0.0082 deg (+100 N; observed: 0.140, 0.107, 0.050, 0.107, 0.091, 0.084), the payload's
+    peaks 26 and 27 ms after its edges, six plans and 24 re-plans, no false alarm, tensions
+    9.5-145 N, 0.0063 deg away from the edges, 50 s here.  Single runs are draws: the
+    estimates' quantisation errors come out anew with any change of the arithmetic or the
+    robot, however small.  Over sixteen runs whose platform masses differed by at most 4e-5
+    of it (``cdpr sweep micarosi_disturbance_planned --random
+    robot.platform.mass=2.5999:2.6001 --samples 16``, about 8 min on two workers) the peak's
+    median was 0.0125 deg, its mean 0.0133 deg, 0.0103-0.0185 deg, one to four edges over
+    0.01 deg per run, no false alarm, tensions 9.1-146 N (with one linear refit, as until
+    this design: median 0.0195, 0.0118-0.0286 deg, two to five edges over 0.01 deg).  The
+    peaks 20-40 ms after an edge are the stack's answer to the estimate's error: with the
+    true steps (:func:`run_planned_true`) every edge peaks 6-7 ms after it, at 0.0104 deg
+    at most."""
     return _run(robot, seed, out, drive, known=False, observed=True, planned=True)
 
 
@@ -397,24 +398,25 @@ def run_planned_18bit(
 ) -> ScenarioResult:
     """:func:`run_planned` with the simulated encoders, and the observer's quantisation
     noise, at :data:`MOTOR_COUNTS_PER_REV` (18 bit, the AM8033-0E21's feedback) instead of
-    :data:`EFFECTS`'s 2^20.  The same metrics.  Measured: 0.0254 deg and 1.0 mm at most
-    (2^20: 0.0188 deg), the six edges at 0.0114, 0.0102 (payload on, off), 0.0092, 0.0187
-    (-100 N), 0.0164, 0.0254 deg (+100 N), the six steps declared 2-3 ms after their onset
-    with no false alarm, tensions 9.5-145 N, 0.0063 deg away from the edges, 50 s here.
+    :data:`EFFECTS`'s 2^20.  The same metrics.  Measured: 0.0175 deg and 1.0 mm at most
+    (2^20: 0.0164 deg), the six edges at 0.0114, 0.0152 (payload on, off), 0.0074, 0.0175
+    (-100 N), 0.0163, 0.0120 deg (+100 N), the six steps declared 3 ms after their onset
+    with no false alarm, tensions 10.0-145 N, 0.0085 deg away from the edges, 50 s here.
     Each quantum is four times the angle, and the detector's estimates err the more
     (:class:`~controllers.wrench_kalman.WrenchStepDetector`: 0.4 N per axis of quantisation
     at 2^20).  With the true steps at 18 bit (``_run(..., true_steps=True,
     counts_per_rev=2**18)``) 0.0104 deg, as at 2^20 (0.0174 deg in a run where the
     payload's end was declared only 4 samples after it).  The run's peak is a draw of the
-    estimates' quantisation errors as much as the design's: over eight runs whose platform
-    masses differed by at most 4e-5 of it (``cdpr sweep micarosi_disturbance_planned_18bit
-    --random robot.platform.mass=2.5999:2.6001 --samples 8``) it was 0.0175, 0.0269,
-    0.0287, 0.0359, 0.0446, 0.0573, 0.0659 and 0.0807 deg (median 0.040; 2^20: 0.019),
-    four to six edges over 0.01 deg, no false alarm, tensions 8.4-145 N; single runs whose
-    torque weight was 4.95 or 5.05 per N m gave 0.045 and 0.082 deg.  Refitting each step
-    at each of the first 4 samples after its declaration (:data:`PLANNED_REFINE` 4) halved
-    the median over the same eight robots, to 0.018 deg (0.015-0.068; refine 2 and 8 in
-    single runs: 0.027 and 0.061 deg; measured)."""
+    estimates' quantisation errors as much as the design's: over sixteen runs whose
+    platform masses differed by at most 4e-5 of it (``cdpr sweep
+    micarosi_disturbance_planned_18bit --random robot.platform.mass=2.5999:2.6001
+    --samples 16``) its median was 0.027 deg, 0.011-0.061 deg, two to six edges over 0.01
+    deg, no false alarm, tensions 8.9-146 N (2^20: 0.0125 deg).  At 18 bit the replayed
+    refits (:data:`PLANNED_REPLAY`) make no difference: with the linear ones the median was
+    0.022 deg and the mean 0.0297 deg against the replay's 0.0296, the replay lower in 7 of
+    the 16 (Wilcoxon signed-rank test: p = 0.78; at 2^20 p = 0.16 for its gain); with one
+    linear refit a sample after the declaration, as designed before, the median over eight
+    of them was 0.040 deg (all measured)."""
     return _run(
         robot, seed, out, drive, known=False, observed=True, planned=True, counts_per_rev=MOTOR_COUNTS_PER_REV
     )
@@ -431,14 +433,24 @@ PLANNED_SHORTEST = 3
 
 #: Samples after a declaration at which ``micarosi_disturbance_planned``'s detector estimates
 #: the step again (:class:`WrenchStepDetector`'s ``refine``) and the transient is re-planned
-#: on it (:meth:`StepTransientPlanner.plan` with ``previous``).  4 looks better: over the
-#: eight robots of the sweep in :func:`run_planned` (platform masses within 4e-5) the mean
-#: peak fell from 0.0197 to 0.0158 deg at 2^20 (median 0.019 to 0.016, lower in 5 of the 8
-#: runs, 0.0102-0.0215 deg) and from 0.0447 to 0.0247 deg with the motors' 18 bit (median
-#: 0.040 to 0.018, lower in 7 of 8; measured with this constant set to 4, the same
-#: masses).  Not yet the default: single runs had said otherwise, and eight runs at 2^20
-#: are few for a 20 % difference.
-PLANNED_REFINE = 1
+#: on it (:meth:`StepTransientPlanner.plan` with ``previous``).  Over sixteen robots of the
+#: sweep in :func:`run_planned` (platform masses within 4e-5; the linear refits) the mean
+#: peak fell from 0.0197 deg at 1 to 0.0152 deg at 4 (median 0.0195 to 0.0159, lower in 11
+#: of the 16 runs); at the motors' 18 bit over eight of them from 0.0447 to 0.0247 deg
+#: (median 0.040 to 0.018, lower in 7 of 8; all measured).
+PLANNED_REFINE = 4
+
+#: Whether ``micarosi_disturbance_planned``'s refits replay the observer's model from the onset
+#: (:class:`WrenchStepDetector`'s ``replay``, :meth:`ModelWrenchObserver.replay`) instead of
+#: fitting the linear signature.  The step reverses drums, whose Coulomb friction the
+#: signature lacks: at the payload's removal (61 s) the linear refits were 2.0--5.0 N off
+#: along x in each of eight runs, in one of them still 2.6 N off with the simulated robot's
+#: stiction removed and its encoders at 2^30 counts (0.1 N with no Coulomb friction
+#: either), replayed 0.3 N (measured).  The stiction stays unknown to the model, and not
+#: every step's refit is better (:class:`WrenchStepDetector`), but over the same sixteen
+#: robots, refine 4, the peak's mean fell from 0.0152 to 0.0133 deg (median 0.0159 to
+#: 0.0125, lower in 11 of 16, the lowest 0.0103 deg; measured).
+PLANNED_REPLAY = True
 
 #: How fast ``micarosi_disturbance_planned``'s told force follows the observer's estimate
 #: between declared steps (:class:`WrenchStepDetector`'s ``tracking``, per cycle: 200 ms).
@@ -525,7 +537,7 @@ def _run(
     if observer is not None:
         planned_detector: dict[str, Any] = {
             "shortest": PLANNED_SHORTEST, "refine": 0 if true_steps else PLANNED_REFINE,
-            "tracking": PLANNED_TRACKING,
+            "replay": PLANNED_REPLAY and not true_steps, "tracking": PLANNED_TRACKING,
         }  # fmt: skip
         detector = WrenchStepDetector(observer, **(planned_detector if planned else {"shortest": 2}))
     estimate = np.zeros((n if observed else 0, 6))

@@ -13,6 +13,7 @@ from scenarios.micarosi_disturbance import (
     EVENTS,
     MOTOR_COUNTS_PER_REV,
     OBSERVER_FROM_S,
+    PLANNED_REFINE,
     _angle_deg,
     _run,
     _true_step,
@@ -81,17 +82,17 @@ def test_the_observer_told_through_its_step_detector_cuts_what_a_push_turns():
 def test_planned_transients_cut_what_an_observed_push_turns():
     """``micarosi_disturbance_planned``'s loop in a 2.6 s excerpt with the -100 N push at 2 s,
     against ``micarosi_disturbance_observed``'s: the push is declared once (3 samples after
-    its onset), one plan is made and solved and re-planned once on the estimate refined a
-    sample later, and over the second after the onset the platform turns by less than a
-    fifth as much (0.0087 against 0.118 deg, measured: within the criterion's 0.01 deg at
-    this step), the true tensions inside the limits.  The pose the stack is handed (the
-    measurement less the plan's prediction) stays as quiet: 0.0078 deg at most; handed the
+    its onset), one plan is made and solved and re-planned on each of the
+    :data:`PLANNED_REFINE` refits that follow (the observer's model replayed with the
+    step), and over the second after the onset the platform turns by less than a tenth as
+    much (0.0099 against 0.118 deg, measured: within the criterion's 0.01 deg at this
+    step), the true tensions inside the limits.  The pose the stack is handed (the
+    measurement less the plan's prediction) stays as quiet: 0.0063 deg at most; handed the
     force told in the same cycle, whose stretch the stack's compensation takes in only a
     cycle later (:meth:`TransientPlan.measurement`), it jumped to 0.072 deg (measured).
     With the declared force replaced by the true step (``micarosi_disturbance_planned_true``)
     the peak comes 6 ms after the onset and is lower, 0.0071 deg; with the detector's
-    estimate (1.5 N off after the refit) it came 30 ms after, the stack's answer to the
-    estimate's error (measured)."""
+    estimate it came 30 ms after, the stack's answer to the estimate's error (measured)."""
     events = [{"start": 2.0, "end": 9.0, "wrench": [-100.0, 0, 0, 0, 0, 0]}]
     runs = {
         name: _run(ROBOT, 0, None, None, known=False, observed=True, planned=name != "observed",
@@ -99,11 +100,12 @@ def test_planned_transients_cut_what_an_observed_push_turns():
         for name in ("observed", "planned", "true")
     }  # fmt: skip
     planned, observed, true = runs["planned"], runs["observed"], runs["true"]
-    assert planned["plans"] == 1 and planned["plans_not_solved"] == 0 and planned["replans"] == 1
+    assert planned["plans"] == 1 and planned["plans_not_solved"] == 0
+    assert planned["replans"] == PLANNED_REFINE
     assert planned["declared_steps"] == 1 and planned["false_alarms"] == 0
     assert planned["detected_after_ms"] == 3
-    assert planned["event0_start_orient_deg"] < 0.2 * observed["event0_start_orient_deg"]
-    assert planned["max_orient_error_fk_deg"] < 0.02
+    assert planned["event0_start_orient_deg"] < 0.1 * observed["event0_start_orient_deg"]
+    assert planned["max_orient_error_fk_deg"] < 0.01
     assert ROBOT.tension.min <= planned["min_tension_N"] and planned["max_tension_N"] <= ROBOT.tension.max
     assert true["plans"] == 1 and true["replans"] == 0 and true["declared_steps"] == 1
     assert true["event0_start_peak_after_ms"] <= 10.0
@@ -114,15 +116,16 @@ def test_the_planned_loop_finds_a_push_in_the_motors_own_18_bit_encoders():
     """The planned excerpt with the encoders (and the observer's quantisation) at the
     motors' 18 bit instead of 2^20: the detector's floor is an angle (the model's
     mismatch), not a count, so the push is still declared once, within 3 samples, planned
-    and re-planned, and the platform turns by 0.028 deg (measured; 0.0087 at 2^20: each
-    quantum is four times the angle).  With the floor as 5 counts of the encoder, as it
-    was, nothing was declared and the push turned it by 0.225 deg (measured)."""
+    and re-planned on each refit, and the platform turns by 0.0135 deg (measured; 0.0099
+    at 2^20: each quantum is four times the angle; 0.028 deg with one linear refit).  With
+    the floor as 5 counts of the encoder, as it was, nothing was declared and the push
+    turned it by 0.225 deg (measured)."""
     events = [{"start": 2.0, "end": 9.0, "wrench": [-100.0, 0, 0, 0, 0, 0]}]
     m = _run(ROBOT, 0, None, None, known=False, observed=True, planned=True, events=events, duration=2.6,
              counts_per_rev=MOTOR_COUNTS_PER_REV).metrics  # fmt: skip
     assert m["declared_steps"] == 1 and m["false_alarms"] == 0 and m["detected_after_ms"] <= 3
-    assert m["plans"] == 1 and m["plans_not_solved"] == 0 and m["replans"] == 1
-    assert m["event0_start_orient_deg"] < 0.05
+    assert m["plans"] == 1 and m["plans_not_solved"] == 0 and m["replans"] == PLANNED_REFINE
+    assert m["event0_start_orient_deg"] < 0.03
     assert ROBOT.tension.min <= m["min_tension_N"] and m["max_tension_N"] <= ROBOT.tension.max
 
 
