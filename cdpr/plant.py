@@ -1712,6 +1712,14 @@ class CommandChannel:
         """The last output (m,): what the path delivers until the next call."""
         return self._y.copy()
 
+    def copy(self) -> CommandChannel:
+        """A copy that runs on alone from this state, as ``copy.deepcopy`` would, for a
+        fraction of its cost: the FIFO's list is its own, its arrays (never written in
+        place) are shared."""
+        new = copy.copy(self)
+        new._fifo = list(self._fifo)
+        return new
+
 
 class CommandChannelBank:
     """``m`` independent :class:`CommandChannel` rows of ``width`` signals, stepped together.

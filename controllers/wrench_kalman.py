@@ -353,7 +353,7 @@ class ModelWrenchObserver:
         entries = list(hist)[-samples:]
         saved = self.plant, self._channel, self._w, self._pending, self.active, self.innovation
         start = entries[0]
-        self.plant, self._channel = start.plant.probe_copy(), copy.deepcopy(start.channel)
+        self.plant, self._channel = start.plant.probe_copy(), start.channel.copy()
         self._w, self._pending = start.wrench.copy(), start.pending.copy()
         self._w[:3] += f
         self._pending[:3] += f
@@ -413,7 +413,7 @@ class ModelWrenchObserver:
         if y.shape != (m,):
             raise ValueError(f"angles must be ({m},) rad, got shape {y.shape}")
         if self._history is not None:
-            model, channel = self.plant.probe_copy(), copy.deepcopy(self._channel)
+            model, channel = self.plant.probe_copy(), self._channel.copy()
             self._history.append(_Cycle(model, channel, self._w.copy(), self._pending.copy(), y.copy()))
         position, theta = self.plant.position_and_angles
         d = self.poses[:, :3] - position

@@ -766,6 +766,20 @@ def test_command_channel_dead_time_shifts_by_samples() -> None:
     assert lags[int(np.argmax(xc))] == 12
 
 
+def test_a_command_channel_copy_runs_on_alone() -> None:
+    """A copy of a channel with commands in flight answers the same commands with the same
+    bits as the original, and feeding one leaves the other as it was."""
+    rng = np.random.default_rng(1)
+    ch = CommandChannel(3, 1e-3, dead_time=0.004, lag=0.0006)
+    for _ in range(7):
+        ch(rng.normal(size=3))
+    twin, before = ch.copy(), ch.output
+    u = rng.normal(size=(10, 3))
+    ours = np.array([twin(x) for x in u])
+    np.testing.assert_array_equal(ch.output, before)  # the original untouched
+    np.testing.assert_array_equal(np.array([ch(x) for x in u]), ours)
+
+
 def test_command_channel_lag_step_response() -> None:
     dt, T = 1e-3, 0.02
     ch = CommandChannel(1, dt, lag=T, dead_time=0.003)
