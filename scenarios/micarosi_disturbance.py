@@ -351,7 +351,7 @@ def run_planned(
     the six edges at 0.0127, 0.0164 (payload on, off), 0.0076, 0.0069 (-100 N), 0.0085,
     0.0082 deg (+100 N; observed: 0.140, 0.107, 0.050, 0.107, 0.091, 0.084), the payload's
     peaks 26 and 27 ms after its edges, six plans and 24 re-plans, no false alarm, tensions
-    9.5-145 N, 0.0063 deg away from the edges, 75 s here.  Single runs are draws: the
+    9.5-145 N, 0.0063 deg away from the edges, 56-76 s here.  Single runs are draws: the
     estimates' quantisation errors come out anew with any change of the arithmetic or the
     robot, however small.  Over sixteen runs whose platform masses differed by at most 4e-5
     of it (``cdpr sweep micarosi_disturbance_planned --random
