@@ -14,9 +14,11 @@ With ``--planned`` the detector is ``micarosi_disturbance_planned``'s (refits at
 the 4 samples after a declaration, each replaying the observer's model from the onset:
 :meth:`~controllers.wrench_kalman.ModelWrenchObserver.replay`, the observer keeping its
 last cycles for it) and -100 N pushes switch on and off every 0.25 s, so that steps are
-declared and refitted; the cycles with a refit are also timed apart.  Measured here:
-the observer and detector 91 / 179 us a cycle (median / p99) plain, 125 / 307 us with
-the planned detector (its kept cycles), a cycle with a refit 1.8 / 4.0 ms.
+declared and refitted; the cycles with a refit are also timed apart.  Measured here (the
+machine's times vary by half between runs; the ratios to the stack's cycle less): the
+observer's correction and the detector 0.72-0.74 of the stack's median cycle plain,
+0.83-0.99 with the planned detector (its kept cycles), a cycle with a refit 17-19 times
+it (1.8-2.3 ms).
 
 Run: ``python benchmarks/wrench_observer.py [--cycles N] [--planned]``
 """

@@ -556,9 +556,9 @@ class WrenchStepDetector:
     (:data:`scenarios.micarosi_disturbance.PLANNED_REPLAY`).  A refit then costs up to
     four replays of at most ``longest + refine`` periods of the model, and the observer
     keeps that many cycles (:meth:`ModelWrenchObserver.keep_history`): a cycle with a
-    refit took 1.8 ms (median; p99 4.0 ms), beyond the 1 ms period, as the planner's
-    plans are, and the kept cycles add about 30 us to every other
-    (``benchmarks/wrench_observer.py --planned``; measured).
+    refit took 1.8-2.3 ms (median of two runs, 17-19 times the stack's cycle), beyond the
+    1 ms period, as the planner's plans are, and the kept cycles add about a tenth of the
+    stack's cycle to every other (``benchmarks/wrench_observer.py --planned``; measured).
 
     Measured on ``micarosi_disturbance_observed``'s 160 s: the six steps (the payload on and
     off, each push on and off) were declared 2 or 3 ms after their onset within 2--14 N of
