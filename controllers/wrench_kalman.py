@@ -350,14 +350,15 @@ class ModelWrenchObserver:
             raise ValueError(f"force must be a finite (3,) force (N), got {force!r}")
         if hist[-1].command is not None:
             raise ValueError("replay between correct and predict: the last cycle's command is already in")
-        entries = list(hist)[-samples:]
+        cycles = list(hist)
+        entries = cycles[-samples:]
         saved = self.plant, self._channel, self._w, self._pending, self.active, self.innovation
         start = entries[0]
         self.plant, self._channel = start.plant.probe_copy(), start.channel.copy()
         self._w, self._pending = start.wrench.copy(), start.pending.copy()
         self._w[:3] += f
         self._pending[:3] += f
-        self._history = deque(list(hist)[: len(hist) - samples], maxlen=hist.maxlen)
+        self._history = deque(cycles[: len(cycles) - samples], maxlen=hist.maxlen)
         nu = np.empty((samples, self.plant.params.m))
         for i, e in enumerate(entries):
             self.correct(e.angles)
@@ -632,11 +633,7 @@ class WrenchStepDetector:
         whole = S_pinv @ np.concatenate([*self._onset, *back])
         if self.replay:
             whole = self._replay_fit(L + n, whole, S_pinv)
-            obs.replay(L + n, whole, commit=True)  # the observer as if it had known the step
-            self._level = self._level + (whole - self._taken)
-            self._taken = whole
-        else:
-            self._take(whole, L + n)
+        self._take(whole, L + n, replayed=self.replay)
         self.refined.append((self._cycle, L + n, whole))
         if n >= self.refine:
             self._after = None
@@ -660,10 +657,15 @@ class WrenchStepDetector:
             f = f + step
         return best
 
-    def _take(self, force: FloatArray, samples: int) -> None:
+    def _take(self, force: FloatArray, samples: int, replayed: bool = False) -> None:
         """The last step is now ``force`` (3,) N, ``samples`` after its onset: the observer
-        and the told force take the difference from what was taken in."""
-        self.observer.jump(force - self._taken, samples)
+        and the told force take the difference from what was taken in.  ``replayed``: the
+        observer replays its model with the whole step from the onset
+        (:meth:`ModelWrenchObserver.replay`) instead of the linear jump."""
+        if replayed:
+            self.observer.replay(samples, force, commit=True)
+        else:
+            self.observer.jump(force - self._taken, samples)
         self._level = self._level + (force - self._taken)
         self._taken = force
 
