@@ -492,9 +492,11 @@ class StepTransientPlanner:
         (the torques' own, then the rows of ``Cr``): on DAQP's workspace of ``prog``, set up
         at the first call and updated after (its active set carried over as a warm start)."""
         if prog.solver is None:
-            prog.solver = daqp.Model()
+            solver = daqp.Model()
             sense = np.zeros(hi.shape[0], dtype=np.int32)  # inequalities, none active at the start
-            flag = prog.solver.setup(prog.Hq, q_lin, prog.Cr, hi, lo, sense)[0]
+            flag = solver.setup(prog.Hq, q_lin, prog.Cr, hi, lo, sense)[0]
+            if flag >= 0:  # a workspace whose setup failed cannot be updated: the next call sets up again
+                prog.solver = solver
         else:
             flag = prog.solver.update(f=q_lin, bupper=hi, blower=lo)
         if flag < 0:

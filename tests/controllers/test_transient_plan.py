@@ -15,6 +15,7 @@ from controllers.transient_plan import (
     StepTransientPlanner,
     TransientPlan,
     TransientWeights,
+    _Programme,
     coulomb_deviation,
 )
 from drivers.factory import simulated_plant
@@ -300,3 +301,20 @@ def test_a_robot_at_rest_under_dry_friction_is_planned_for_too():
     assert plan.status == "solved" and np.abs(plan.torques).max() > 0.1
     assert plan.tensions.min() >= planner.f_min - 0.05
     assert np.isclose(plan.tensions.min(), planner.f_min, atol=0.1)  # the bound is what holds it
+
+
+def test_a_workspace_whose_setup_failed_is_set_up_again():
+    """DAQP refuses a setup whose bounds cross (``lo > hi``) and its workspace then cannot be
+    updated: the failed setup is reported as not solved (NaN torques, DAQP's flag) and the
+    next call sets up afresh, so a plan tried with the margin, then without, still solves."""
+    Hq, Cr = np.eye(2), np.array([[1.0, 1.0]])
+    prog = _Programme(cols=np.zeros((1, 1, 2)), Psi=np.zeros((1, 2)), Hq=Hq, reach=np.ones(1, bool), Cr=Cr)
+    q = np.array([-1.0, -2.0])
+    x, flag = StepTransientPlanner._solve(prog, q, np.array([1.0, 1.0, -1.0]), np.array([-1.0, -1.0, 1.0]))
+    assert flag < 0 and np.isnan(x).all() and prog.solver is None
+    x, flag = StepTransientPlanner._solve(prog, q, np.array([5.0, 5.0, 1.0]), np.array([-5.0, -5.0, -1.0]))
+    # min x^2 / 2 - x1 - 2 x2 with x1 + x2 <= 1: x = (0, 1)
+    assert flag == 1 and prog.solver is not None
+    np.testing.assert_allclose(x, [0.0, 1.0], atol=1e-9)
+    x, flag = StepTransientPlanner._solve(prog, q, np.array([5.0, 5.0, 10.0]), np.array([-5.0, -5.0, -10.0]))
+    np.testing.assert_allclose(x, [1.0, 2.0], atol=1e-9)  # updated on the workspace: unconstrained
