@@ -35,9 +35,11 @@ cables, the identified friction) is stepped with the commands sent through the s
 torque path; the estimated wrench's effect over the period (``E w``) and each
 correction are put into its state, so the filter follows the robot along a trajectory
 (:func:`scheduled_observer` designs the gains at poses along it).  On the MiCaRoSi's
-circle (``micarosi_disturbance_observed``'s gains and noise) the estimate stays within
-10.1 N without a wrench (p99 4.4 N, over a lap) and reads the -100 N push as -76, -110
-and -100.3 N 3, 5 and 10 ms after its onset, the -50 N payload as -38, -59 and -48.9 N;
+circle (``micarosi_disturbance_observed``'s gains and noise, the stack not told) the
+estimate stays within 9.9 N without a wrench (p99 4.5 N, median 2.0 N, over a lap from
+1 s) and reads the -100 N push as -78, -108 and -99 N 3, 5 and 10 ms after its onset,
+the -50 N payload as -37, -47 and -53 N (it swings between -46 and -58 N from 4 to
+10 ms; measured with the step 2 s into the circle);
 a cycle costs about 0.1 ms here (``benchmarks/wrench_observer.py``).
 
 :class:`WrenchStepDetector` decides what a controller is told.  The estimate feeds back
