@@ -491,17 +491,18 @@ class StepTransientPlanner:
         """Solve the programme with the linear term ``q_lin`` and the bounds ``lo`` .. ``hi``
         (the torques' own, then the rows of ``Cr``): on DAQP's workspace of ``prog``, set up
         at the first call and updated after (its active set carried over as a warm start)."""
-        if prog.solver is None:
+        solver = prog.solver
+        if solver is None:
             solver = daqp.Model()
             sense = np.zeros(hi.shape[0], dtype=np.int32)  # inequalities, none active at the start
             flag = solver.setup(prog.Hq, q_lin, prog.Cr, hi, lo, sense)[0]
             if flag >= 0:  # a workspace whose setup failed cannot be updated: the next call sets up again
                 prog.solver = solver
         else:
-            flag = prog.solver.update(f=q_lin, bupper=hi, blower=lo)
+            flag = solver.update(f=q_lin, bupper=hi, blower=lo)
         if flag < 0:
             return np.full(prog.Hq.shape[0], math.nan), int(flag)
-        x, _, exitflag, _ = prog.solver.solve()
+        x, _, exitflag, _ = solver.solve()
         return np.asarray(x, dtype=float), int(exitflag)
 
     def plan(
