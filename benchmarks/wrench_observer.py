@@ -17,8 +17,8 @@ last cycles for it) and -100 N pushes switch on and off every 0.25 s, so that st
 declared and refitted; the cycles with a refit are also timed apart.  Measured here (the
 machine's times vary by half between runs; the ratios to the stack's cycle less): the
 observer's correction and the detector 0.72-0.74 of the stack's median cycle plain,
-0.83-0.99 with the planned detector (its kept cycles), a cycle with a refit 17-19 times
-it (1.8-2.3 ms).
+0.83-0.99 with the planned detector (its kept cycles), a cycle with a refit 13 times it
+(1.6-1.8 ms; 15-17 times while the trial replays kept their cycles too).
 
 Run: ``python benchmarks/wrench_observer.py [--cycles N] [--planned]``
 """

@@ -360,7 +360,9 @@ class ModelWrenchObserver:
         self._w, self._pending = start.wrench.copy(), start.pending.copy()
         self._w[:3] += f
         self._pending[:3] += f
-        self._history = deque(cycles[: len(cycles) - samples], maxlen=hist.maxlen)
+        # the replayed cycles are kept only when they are committed: a trial keeps none
+        replayed = deque(cycles[: len(cycles) - samples], maxlen=hist.maxlen) if commit else None
+        self._history = replayed
         nu = np.empty((samples, self.plant.params.m))
         for i, e in enumerate(entries):
             self.correct(e.angles)
@@ -368,8 +370,8 @@ class ModelWrenchObserver:
             if i < samples - 1:
                 assert e.command is not None
                 self.predict(e.command)
-        if commit:  # the onset's cycle as it was: a later replay from it again takes the whole step
-            self._history[len(self._history) - samples] = start
+        if replayed is not None:  # the onset's cycle as it was: a later replay from it takes the whole step
+            replayed[len(replayed) - samples] = start
         else:
             self.plant, self._channel, self._w, self._pending, self.active, self.innovation = saved
             self._history = hist
@@ -559,7 +561,7 @@ class WrenchStepDetector:
     (:data:`scenarios.micarosi_disturbance.PLANNED_REPLAY`).  A refit then costs up to
     four replays of at most ``longest + refine`` periods of the model, and the observer
     keeps that many cycles (:meth:`ModelWrenchObserver.keep_history`): a cycle with a
-    refit took 1.8-2.3 ms (median of two runs, 17-19 times the stack's cycle), beyond the
+    refit took 1.6-1.8 ms (median of two runs, 13 times the stack's cycle), beyond the
     1 ms period, as the planner's plans are, and the kept cycles add about a tenth of the
     stack's cycle to every other (``benchmarks/wrench_observer.py --planned``; measured).
 
